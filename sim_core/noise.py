@@ -1,0 +1,336 @@
+"""Sensor noise: synthetic processes and playback of real recordings (MODEL.md section 4).
+
+Conventions (the ones simulators disagree on, stated once):
+
+* ``density_*_rthz`` is the **datasheet** white-noise density: one-sided, the RMS over a
+  bandwidth B is ``density * sqrt(B)``. A discrete white sequence at ``fs`` has
+  ``sigma = density * sqrt(fs / 2)``.
+* ``arw_rad_rts`` / ``vrw_m_s_rts`` is the **Allan** random-walk coefficient: the Allan
+  deviation at tau = 1 s, as Kalibr's ``*_noise_density`` (discrete ``sigma = N sqrt(fs)``).
+  ``arw = density / sqrt(2)``. Give one or the other, never both.
+* ``bias_instability_*`` B: the flat Allan floor is ``0.664 B`` between
+  ``bias_instability_tau_min_s`` and ``bias_instability_tau_max_s``. Flicker noise is
+  approximated by a sum of first-order Gauss-Markov processes with equal variance and
+  correlation times one per decade, extending one decade past each end of the band
+  (ripple of the Allan floor about +/-1.5 %, checked by the tests).
+* ``rrw_*`` K: rate random walk, Allan ``sigma(tau) = K sqrt(tau / 3)``.
+* ``gm_sigma_*``, ``gm_tau_s``: an extra Gauss-Markov bias of that stationary sigma and
+  correlation time.
+
+Slow processes (bias instability, random walk, Gauss-Markov) are generated at a reduced
+rate ``fs / D`` (D a power of two, at least 20 samples per correlation time, 100 Hz for the
+random walk) and linearly interpolated: their power above that rate is negligible, and it
+keeps the cost near that of the white noise alone.
+
+Randomness is drawn per fixed-size block from ``default_rng([stream_id, block_index, seed])``
+so that any term, any block, is reproducible on its own.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+from sim_core.errors import ZERO3, Vec3, check_vec
+
+Array = NDArray[np.float64]
+
+MAX_DECIMATION = 64  # slow processes use D <= 64; generation blocks are multiples of it
+_FLICKER_PEAK = 1.89  # Allan deviation of a GM process peaks near tau = 1.89 Tc
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoiseParams:
+    """Unit-neutral noise parameters of one triad (SI units of the quantity q: rad/s or m/s^2).
+
+    ``white_allan`` (3,) q*sqrt(s); ``bias_instability`` (3,) q; ``rrw`` (3,) q/sqrt(s);
+    ``gm_sigma`` (3,) q; taus in s.
+    """
+
+    white_allan: Vec3 = ZERO3
+    bias_instability: Vec3 = ZERO3
+    bi_tau_min_s: float = 1.0
+    bi_tau_max_s: float = 1000.0
+    rrw: Vec3 = ZERO3
+    gm_sigma: Vec3 = ZERO3
+    gm_tau_s: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("white_allan", "bias_instability", "rrw", "gm_sigma"):
+            v = check_vec(name, getattr(self, name))
+            if any(x < 0 for x in v):
+                raise ValueError(f"{name} must be >= 0, got {v}")
+            object.__setattr__(self, name, v)
+        for name in ("bi_tau_min_s", "bi_tau_max_s", "gm_tau_s"):
+            x = getattr(self, name)
+            if not (math.isfinite(x) and x > 0):
+                raise ValueError(f"{name} must be > 0, got {x!r}")
+        if self.bi_tau_max_s <= self.bi_tau_min_s:
+            raise ValueError(
+                f"bi_tau_max_s ({self.bi_tau_max_s}) must exceed bi_tau_min_s ({self.bi_tau_min_s})"
+            )
+
+    @property
+    def is_zero(self) -> bool:
+        return not any(
+            any(getattr(self, n)) for n in ("white_allan", "bias_instability", "rrw", "gm_sigma")
+        )
+
+
+def _pick_white(density: Vec3, allan: Vec3, density_name: str, allan_name: str) -> Vec3:
+    d = check_vec(density_name, density)
+    a = check_vec(allan_name, allan)
+    for name, v in ((density_name, d), (allan_name, a)):
+        if any(x < 0 for x in v):
+            raise ValueError(f"{name} must be >= 0, got {v}")
+    if any(d) and any(a):
+        raise ValueError(
+            f"give either {density_name} (datasheet, one-sided) or {allan_name} (Allan), not both"
+        )
+    if any(d):
+        return (d[0] / math.sqrt(2.0), d[1] / math.sqrt(2.0), d[2] / math.sqrt(2.0))
+    return (a[0], a[1], a[2])
+
+
+@dataclass(frozen=True, kw_only=True)
+class GyroNoise:
+    """Gyroscope noise in SI. See the module docstring for every definition."""
+
+    density_rad_s_rthz: Vec3 = ZERO3
+    arw_rad_rts: Vec3 = ZERO3
+    bias_instability_rad_s: Vec3 = ZERO3
+    bias_instability_tau_min_s: float = 1.0
+    bias_instability_tau_max_s: float = 1000.0
+    rrw_rad_s_rts: Vec3 = ZERO3
+    gm_sigma_rad_s: Vec3 = ZERO3
+    gm_tau_s: float = 100.0
+    _params: NoiseParams = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        white = _pick_white(self.density_rad_s_rthz, self.arw_rad_rts,
+                            "density_rad_s_rthz", "arw_rad_rts")
+        object.__setattr__(self, "_params", NoiseParams(
+            white_allan=white, bias_instability=self.bias_instability_rad_s,
+            bi_tau_min_s=self.bias_instability_tau_min_s,
+            bi_tau_max_s=self.bias_instability_tau_max_s,
+            rrw=self.rrw_rad_s_rts, gm_sigma=self.gm_sigma_rad_s, gm_tau_s=self.gm_tau_s))
+
+    @property
+    def params(self) -> NoiseParams:
+        return self._params
+
+
+@dataclass(frozen=True, kw_only=True)
+class AccelNoise:
+    """Accelerometer noise in SI. See the module docstring for every definition."""
+
+    density_m_s2_rthz: Vec3 = ZERO3
+    vrw_m_s_rts: Vec3 = ZERO3
+    bias_instability_m_s2: Vec3 = ZERO3
+    bias_instability_tau_min_s: float = 1.0
+    bias_instability_tau_max_s: float = 1000.0
+    rrw_m_s2_rts: Vec3 = ZERO3
+    gm_sigma_m_s2: Vec3 = ZERO3
+    gm_tau_s: float = 100.0
+    _params: NoiseParams = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        white = _pick_white(self.density_m_s2_rthz, self.vrw_m_s_rts,
+                            "density_m_s2_rthz", "vrw_m_s_rts")
+        object.__setattr__(self, "_params", NoiseParams(
+            white_allan=white, bias_instability=self.bias_instability_m_s2,
+            bi_tau_min_s=self.bias_instability_tau_min_s,
+            bi_tau_max_s=self.bias_instability_tau_max_s,
+            rrw=self.rrw_m_s2_rts, gm_sigma=self.gm_sigma_m_s2, gm_tau_s=self.gm_tau_s))
+
+    @property
+    def params(self) -> NoiseParams:
+        return self._params
+
+
+def gauss_markov_avar(tau_s: Array, variance: float, tc_s: float) -> Array:
+    """Allan variance of a first-order Gauss-Markov process of stationary ``variance`` and
+    correlation time ``tc_s`` (IEEE Std 952-1997, Annex C):
+    ``2 var Tc / tau * [1 - Tc / (2 tau) (3 - 4 exp(-tau/Tc) + exp(-2 tau/Tc))]``."""
+    x = np.asarray(tau_s, dtype=np.float64) / tc_s
+    return 2.0 * variance * tc_s / tau_s * (1.0 - (3.0 - 4.0 * np.exp(-x) + np.exp(-2.0 * x)) / (2.0 * x))
+
+
+def flicker_terms(tau_min_s: float, tau_max_s: float) -> tuple[Array, float]:
+    """Correlation times (K,) and the variance per term giving a unit Allan floor.
+
+    The terms' summed Allan deviation has geometric mean 1 over ``[tau_min_s, tau_max_s]``;
+    multiply the variance by ``(0.664 B)^2`` for a floor of ``0.664 B``.
+    """
+    lo = math.log10(tau_min_s / _FLICKER_PEAK) - 1.0
+    hi = math.log10(tau_max_s / _FLICKER_PEAK) + 1.0
+    n = int(math.ceil(hi - lo)) + 1
+    tcs = np.logspace(lo, hi, n)
+    taus = np.logspace(math.log10(tau_min_s), math.log10(tau_max_s), 64)
+    adev = np.sqrt(sum(gauss_markov_avar(taus, 1.0, tc) for tc in tcs))
+    g = float(np.exp(np.mean(np.log(adev))))
+    return tcs, 1.0 / (g * g)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _SlowTerm:
+    """One slow process: AR(1) with coefficient phi (1 = random walk) at rate fs / decim."""
+
+    sigma: Array  # (3,) stationary sigma (GM) or per-slow-sample step sigma (random walk)
+    phi: float
+    decim: int
+    stream: int
+    walk: bool
+
+
+def _decimation(fs_hz: float, min_rate_hz: float) -> int:
+    d = 1
+    while d * 2 <= MAX_DECIMATION and fs_hz / (d * 2) >= min_rate_hz:
+        d *= 2
+    return d
+
+
+def slow_terms(params: NoiseParams, fs_hz: float, stream_base: int) -> tuple[_SlowTerm, ...]:
+    """The slow processes of ``params`` at sample rate ``fs_hz``, with their rng streams."""
+    terms: list[_SlowTerm] = []
+    bi = np.asarray(params.bias_instability)
+    if np.any(bi):
+        tcs, var1 = flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)
+        sig = 0.664 * bi * math.sqrt(var1)
+        for i, tc in enumerate(tcs):
+            d = _decimation(fs_hz, 20.0 / tc)
+            terms.append(_SlowTerm(sigma=sig, phi=math.exp(-d / (fs_hz * tc)), decim=d,
+                                   stream=stream_base + 10 + i, walk=False))
+    gm = np.asarray(params.gm_sigma)
+    if np.any(gm):
+        d = _decimation(fs_hz, 20.0 / params.gm_tau_s)
+        terms.append(_SlowTerm(sigma=gm, phi=math.exp(-d / (fs_hz * params.gm_tau_s)), decim=d,
+                               stream=stream_base + 3, walk=False))
+    rrw = np.asarray(params.rrw)
+    if np.any(rrw):
+        d = _decimation(fs_hz, 100.0)
+        terms.append(_SlowTerm(sigma=rrw * math.sqrt(d / fs_hz), phi=1.0, decim=d,
+                               stream=stream_base + 2, walk=True))
+    return tuple(terms)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoiseGenerator:
+    """Synthetic noise of one triad at ``fs_hz``, generated block by block.
+
+    ``initial_state(seed)`` then ``block(state, block_index, n, seed) -> (noise, state)``;
+    ``n`` must be a multiple of :data:`MAX_DECIMATION` (the simulation's blocks are), so the
+    slow processes have whole slow samples in every block.
+    """
+
+    params: NoiseParams
+    fs_hz: float
+    stream_base: int
+    _terms: tuple[_SlowTerm, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
+            raise ValueError(f"fs_hz must be > 0, got {self.fs_hz!r}")
+        object.__setattr__(self, "_terms", slow_terms(self.params, self.fs_hz, self.stream_base))
+
+    @property
+    def white_sigma(self) -> Array:
+        """Per-sample sigma of the white part: ``N_allan * sqrt(fs)``."""
+        return np.asarray(self.params.white_allan) * math.sqrt(self.fs_hz)
+
+    def initial_state(self, seed: int) -> tuple[Array, ...]:
+        """Last slow value of each term at t = 0: GM terms drawn stationary, walks at zero."""
+        rng = np.random.default_rng([self.stream_base + 1000, 0, seed])
+        return tuple(
+            np.zeros(3) if t.walk else t.sigma * rng.standard_normal(3) for t in self._terms
+        )
+
+    def block(
+        self, state: tuple[Array, ...], block_index: int, n: int, seed: int
+    ) -> tuple[Array, tuple[Array, ...]]:
+        """Noise (n, 3) of block ``block_index`` and the state after it."""
+        if n % MAX_DECIMATION:
+            raise ValueError(f"n must be a multiple of {MAX_DECIMATION}, got {n}")
+        out = np.zeros((n, 3))
+        ws = self.white_sigma
+        if np.any(ws):
+            rng = np.random.default_rng([self.stream_base + 1, block_index, seed])
+            out += ws * rng.standard_normal((n, 3))
+        new_state = []
+        for term, last in zip(self._terms, state, strict=True):
+            m = n // term.decim
+            rng = np.random.default_rng([term.stream, block_index, seed])
+            e = rng.standard_normal((m, 3))
+            if term.walk:
+                x = last + np.cumsum(e * term.sigma, axis=0)
+            else:
+                drive = e * (term.sigma * math.sqrt(1.0 - term.phi * term.phi))
+                x, _ = lfilter([1.0], [1.0, -term.phi], drive, axis=0,
+                               zi=(term.phi * last)[None, :])
+            prev = np.concatenate([last[None, :], x[:-1]], axis=0)
+            if term.decim == 1:
+                out += x
+            else:
+                frac = (np.arange(1, term.decim + 1) / term.decim)[None, :, None]
+                interp = prev[:, None, :] + (x - prev)[:, None, :] * frac
+                out += interp.reshape(n, 3)
+            new_state.append(x[-1].copy())
+        return out, tuple(new_state)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoiseRecording:
+    """A real rest recording used as noise (Kholopov's method): samples in SI at ``fs_hz``.
+
+    ``accel_m_s2`` and ``gyro_rad_s`` are (M, 3); their per-axis means (the bias) are
+    removed on construction. ``source`` says where the samples came from.
+    """
+
+    fs_hz: float
+    accel_m_s2: Array
+    gyro_rad_s: Array
+    source: str = "user recording"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
+            raise ValueError(f"fs_hz must be > 0, got {self.fs_hz!r}")
+        for name in ("accel_m_s2", "gyro_rad_s"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 2:
+                raise ValueError(f"{name} must have shape (M, 3) with M >= 2, got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))[:5].tolist()
+                raise ValueError(f"{name} has NaN or infinite values at rows {bad}")
+            a = a - a.mean(axis=0)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if self.accel_m_s2.shape != self.gyro_rad_s.shape:
+            raise ValueError(
+                f"accel_m_s2 {self.accel_m_s2.shape} and gyro_rad_s {self.gyro_rad_s.shape} "
+                "must have the same number of samples"
+            )
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.accel_m_s2.shape[0])
+
+    def check_rate(self, fs_hz: float) -> None:
+        """A rate mismatch is an error, never a silent resample."""
+        if abs(fs_hz - self.fs_hz) > 1e-9 * fs_hz:
+            raise ValueError(
+                f"the noise recording is at {self.fs_hz} Hz but the output rate is {fs_hz} Hz; "
+                "record at the output rate or choose settings that give it"
+            )
+
+    def start_offset(self, seed: int, stream: int) -> int:
+        """Seeded playback start sample."""
+        return int(np.random.default_rng([stream, 0, seed]).integers(0, self.n_samples))
+
+    def playback(self, offset: int, sample_index0: int, n: int) -> tuple[Array, Array]:
+        """Accel and gyro noise (n, 3) for output samples ``sample_index0 ..``, wrapping."""
+        idx = (offset + sample_index0 + np.arange(n)) % self.n_samples
+        return self.accel_m_s2[idx], self.gyro_rad_s[idx]

@@ -1,0 +1,126 @@
+"""Sensor presets: data files (JSON, in edge units) with the provenance of every number.
+
+A preset holds typical values (``gyro``/``accel``: the same field names as the scenario's
+sensor overrides, see :mod:`sim_core.edge`) and tolerances. ``imu_model()`` builds the
+typical part; with a ``unit_seed`` it draws one concrete unit from the tolerances:
+``{"limit": L}`` is a normal of sigma L/3 clipped at +/-L (the datasheet limit read as a
+3-sigma bound), ``{"sigma": s}`` a plain normal. Each field has its own random stream
+(keyed by its name), so adding a field to a preset does not change the others' draws.
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from sim_core.edge import SENSOR_FIELDS, merge_edge, sensor_from_edge
+from sim_core.errors import AccelErrors, GyroErrors
+from sim_core.noise import AccelNoise, GyroNoise, NoiseRecording
+from sim_core.simulation import ImuModel, check_seed
+
+_STREAM_UNIT = 7000
+
+
+@dataclass(frozen=True, kw_only=True)
+class Preset:
+    name: str
+    title: str
+    chip: str
+    documents: dict[str, str]
+    gyro: dict[str, Any]
+    accel: dict[str, Any]
+    provenance: dict[str, str]
+    tolerances: dict[str, dict[str, dict[str, Any]]]
+    unverified: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name, "title": self.title, "chip": self.chip,
+            "documents": self.documents, "gyro": self.gyro, "accel": self.accel,
+            "provenance": self.provenance, "tolerances": self.tolerances,
+            "unverified": list(self.unverified),
+        }
+
+    def unit_values(self, unit_seed: int) -> dict[str, dict[str, Any]]:
+        """Edge-unit values of one unit drawn from the tolerances (typical + draw)."""
+        seed = check_seed(unit_seed)
+        out: dict[str, dict[str, Any]] = {"gyro": dict(self.gyro), "accel": dict(self.accel)}
+        for sensor in ("gyro", "accel"):
+            for name, tol in sorted(self.tolerances.get(sensor, {}).items()):
+                shape = SENSOR_FIELDS[sensor][name].shape
+                rng = np.random.default_rng([_STREAM_UNIT, zlib.crc32(f"{sensor}.{name}".encode()), seed])
+                z = rng.standard_normal(shape)
+                if "limit" in tol:
+                    lim = np.broadcast_to(np.asarray(tol["limit"], dtype=np.float64), shape)
+                    draw = np.clip(z * lim / 3.0, -lim, lim)
+                else:
+                    draw = z * float(tol["sigma"])
+                typical = np.asarray(out[sensor].get(name, np.zeros(shape)), dtype=np.float64)
+                out[sensor][name] = (typical + draw).tolist()
+        return out
+
+    def edge_values(
+        self,
+        *,
+        unit_seed: int | None = None,
+        overrides: dict[str, dict[str, Any]] | None = None,
+    ) -> dict[str, dict[str, Any]]:
+        """The preset's edge values (typical, or one drawn unit) with ``overrides`` applied."""
+        vals = (
+            {"gyro": dict(self.gyro), "accel": dict(self.accel)}
+            if unit_seed is None
+            else self.unit_values(unit_seed)
+        )
+        overrides = overrides or {}
+        unknown = set(overrides) - {"gyro", "accel"}
+        if unknown:
+            raise ValueError(f"overrides has unknown sections {sorted(unknown)}; use gyro, accel")
+        return {s: merge_edge(s, vals[s], overrides.get(s, {})) for s in ("gyro", "accel")}
+
+    def imu_model(
+        self,
+        *,
+        unit_seed: int | None = None,
+        overrides: dict[str, dict[str, Any]] | None = None,
+        recording: NoiseRecording | None = None,
+    ) -> ImuModel:
+        vals = self.edge_values(unit_seed=unit_seed, overrides=overrides)
+        gyro_err, gyro_noise = sensor_from_edge("gyro", vals["gyro"])
+        accel_err, accel_noise = sensor_from_edge("accel", vals["accel"])
+        assert isinstance(gyro_err, GyroErrors) and isinstance(gyro_noise, GyroNoise)
+        assert isinstance(accel_err, AccelErrors) and isinstance(accel_noise, AccelNoise)
+        return ImuModel(name=self.name, gyro=gyro_err, gyro_noise=gyro_noise, accel=accel_err,
+                        accel_noise=accel_noise, recording=recording)
+
+
+def preset_names() -> list[str]:
+    return sorted(
+        p.name[:-5] for p in resources.files(__package__).iterdir() if p.name.endswith(".json")
+    )
+
+
+@cache
+def load_preset(name: str) -> Preset:
+    """The preset called ``name``; ``KeyError`` naming the known ones if there is none."""
+    if name not in preset_names():
+        raise KeyError(f"unknown preset {name!r}; known: {', '.join(preset_names())}")
+    data = json.loads(resources.files(__package__).joinpath(f"{name}.json").read_text())
+    preset = Preset(
+        name=data["name"], title=data["title"], chip=data["chip"],
+        documents=data.get("documents", {}), gyro=data.get("gyro", {}),
+        accel=data.get("accel", {}), provenance=data.get("provenance", {}),
+        tolerances=data.get("tolerances", {}), unverified=tuple(data.get("unverified", ())),
+    )
+    # Validate the data once: a broken preset file fails here, naming the field.
+    preset.imu_model()
+    for sensor, fields_ in preset.tolerances.items():
+        for field_name in fields_:
+            if field_name not in SENSOR_FIELDS[sensor]:
+                raise ValueError(f"preset {name}: tolerance {sensor}.{field_name} is not a field")
+    return preset

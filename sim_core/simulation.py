@@ -1,0 +1,353 @@
+"""The simulation: a config and a seed in, fixed-size blocks of samples out.
+
+Pipeline per block (MODEL.md section 6):
+
+    motion -> kinematics -> ideal signals (sensor frame) -> error model + synthetic noise at
+    the internal rate -> sampler (ideal sampling, or the chip's DLPF, decimation, ADC) with
+    recorded noise added at the output rate -> outputs
+
+Blocks are always cut the same way (:data:`BLOCK_SAMPLES` output samples), whatever the
+consumer asks for, and every random draw is keyed by ``(stream, block_index, seed)``; so a
+batch, a stream, and any sequence of ``read(n)`` calls give the same samples bit for bit,
+in this process or another.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field, fields
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_core import MODEL_VERSION
+from sim_core import rotation as rot
+from sim_core.environment import Environment
+from sim_core.errors import AccelErrors, GyroErrors, apply_accel_errors, apply_gyro_errors
+from sim_core.ideal import Mounting, ideal_signals
+from sim_core.motion import Motion
+from sim_core.noise import AccelNoise, GyroNoise, NoiseGenerator, NoiseRecording
+from sim_core.temperature import ConstantTemperature, TemperatureProfile
+
+Array = NDArray[np.float64]
+
+BLOCK_SAMPLES = 1024  # output samples per generation block (part of the reproducibility contract)
+MAX_SEED = 2**63 - 1
+
+_STREAM_ACCEL = 100
+_STREAM_GYRO = 200
+_STREAM_TURN_ON = 900
+_STREAM_PLAYBACK = 950
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImuModel:
+    """Everything about the sensor that is not the chip's digital interface."""
+
+    name: str = "custom"
+    accel: AccelErrors = field(default_factory=AccelErrors)
+    gyro: GyroErrors = field(default_factory=GyroErrors)
+    accel_noise: AccelNoise = field(default_factory=AccelNoise)
+    gyro_noise: GyroNoise = field(default_factory=GyroNoise)
+    recording: NoiseRecording | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class DigitalOut:
+    """What a sampler returns for one block of output samples."""
+
+    gyro_rad_s: Array
+    accel_m_s2: Array
+    gyro_counts: NDArray[np.int16] | None = None
+    accel_counts: NDArray[np.int16] | None = None
+    temp_counts: NDArray[np.int16] | None = None
+
+
+class Sampler(Protocol):
+    """How the analog signals become output samples (ideal sampling or a chip chain)."""
+
+    @property
+    def gyro_rate_hz(self) -> float: ...  # nominal internal gyro rate
+    @property
+    def accel_ratio(self) -> int: ...  # internal gyro samples per internal accel sample
+    @property
+    def decimation(self) -> int: ...  # internal gyro samples per output sample
+    @property
+    def clock_scale(self) -> float: ...  # true rate / nominal rate
+
+    def initial_state(self) -> Any: ...
+
+    def digitise(
+        self,
+        state: Any,
+        gyro_rad_s: Array,
+        accel_m_s2: Array,
+        gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None,
+        temp_degc: Array,
+    ) -> tuple[DigitalOut, Any]:
+        """Internal-rate analog gyro (Bf, 3) and accel (Bf / accel_ratio, 3) to B outputs.
+
+        ``*_add`` (B, 3) are added at the output rate before quantisation (recorded noise);
+        ``temp_degc`` (B,) is the die temperature at the output instants.
+        """
+        ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class IdealSampling:
+    """No chip: the analog signal is sampled at ``fs_hz``, noise white up to fs/2."""
+
+    fs_hz: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fs_hz) and 0 < self.fs_hz <= 100_000):
+            raise ValueError(f"fs_hz must be in (0, 100000], got {self.fs_hz!r}")
+
+    @property
+    def gyro_rate_hz(self) -> float:
+        return self.fs_hz
+
+    @property
+    def accel_ratio(self) -> int:
+        return 1
+
+    @property
+    def decimation(self) -> int:
+        return 1
+
+    @property
+    def clock_scale(self) -> float:
+        return 1.0
+
+    def initial_state(self) -> None:
+        return None
+
+    def digitise(
+        self,
+        state: None,
+        gyro_rad_s: Array,
+        accel_m_s2: Array,
+        gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None,
+        temp_degc: Array,
+    ) -> tuple[DigitalOut, None]:
+        g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
+        a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+        return DigitalOut(gyro_rad_s=g, accel_m_s2=a), None
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationConfig:
+    """A whole scenario in core terms (SI units)."""
+
+    duration_s: float
+    sampling: Sampler
+    imu: ImuModel = field(default_factory=ImuModel)
+    motion: Motion = field(default_factory=Motion)
+    environment: Environment = field(default_factory=Environment)
+    mounting: Mounting = field(default_factory=Mounting)
+    temperature: TemperatureProfile = field(default_factory=ConstantTemperature)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s must be > 0, got {self.duration_s!r}")
+
+    @property
+    def output_rate_hz(self) -> float:
+        """Nominal output sample rate."""
+        return self.sampling.gyro_rate_hz / self.sampling.decimation
+
+    @property
+    def n_samples(self) -> int:
+        """Output samples in ``duration_s`` (``floor(duration * rate)``, at least 1)."""
+        return max(1, int(math.floor(self.duration_s * self.output_rate_hz + 1e-9)))
+
+
+@dataclass(frozen=True, kw_only=True)
+class SampleBlock:
+    """Output samples ``index0 .. index0 + n - 1``; every array is time-major.
+
+    ``t_s`` is the nominal time (sample index / nominal rate), ``t_true_s`` the time of the
+    chip's own clock at which the world was sampled. Truth is in the sensor frame except the
+    attitude, which is the body's (``q_nb``, Euler angles [heading, pitch, roll]).
+    """
+
+    index0: int
+    t_s: Array
+    t_true_s: Array
+    q_nb: Array
+    euler_rad: Array
+    omega_true_rad_s: Array
+    f_true_m_s2: Array
+    temp_degc: Array
+    gyro_rad_s: Array
+    accel_m_s2: Array
+    gyro_counts: NDArray[np.int16] | None = None
+    accel_counts: NDArray[np.int16] | None = None
+    temp_counts: NDArray[np.int16] | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def slice(self, start: int, stop: int) -> SampleBlock:
+        """Samples ``start:stop`` of this block (local indices)."""
+        kw: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            kw[f.name] = v[start:stop] if isinstance(v, np.ndarray) else v
+        kw["index0"] = self.index0 + start
+        return SampleBlock(**kw)
+
+    @staticmethod
+    def concatenate(blocks: list[SampleBlock]) -> SampleBlock:
+        if not blocks:
+            raise ValueError("blocks must not be empty")
+        kw: dict[str, Any] = {"index0": blocks[0].index0}
+        for f in fields(SampleBlock):
+            if f.name == "index0":
+                continue
+            vals = [getattr(b, f.name) for b in blocks]
+            kw[f.name] = None if vals[0] is None else np.concatenate(vals, axis=0)
+        return SampleBlock(**kw)
+
+
+def check_seed(seed: int) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"seed must be an integer in [0, 2^63 - 1], got {seed!r}")
+    return int(seed)
+
+
+class Simulation:
+    """A running simulation: yields fixed-size blocks, carrying filter, noise and motion state.
+
+    ``blocks()`` iterates over the generation blocks; ``read(n)`` returns the next ``n``
+    samples (fewer at the end, ``None`` when done) in any pattern of sizes. Both give the
+    same samples as :func:`run`.
+    """
+
+    def __init__(self, config: SimulationConfig, *, seed: int) -> None:
+        self.config = config
+        self.seed = check_seed(seed)
+        self.model_version = MODEL_VERSION
+        s = config.sampling
+        self._decim = int(s.decimation)
+        self._ratio = int(s.accel_ratio)
+        self._fine_block = BLOCK_SAMPLES * self._decim
+        if self._fine_block % self._ratio or (self._fine_block // self._ratio) % 64:
+            raise ValueError("sampler rates do not fit the generation block")  # pragma: no cover
+        fs_g = s.gyro_rate_hz
+        self._fs_fine_true = fs_g * s.clock_scale
+        imu = config.imu
+        self._gyro_noise = NoiseGenerator(params=imu.gyro_noise.params, fs_hz=fs_g,
+                                          stream_base=_STREAM_GYRO)
+        self._accel_noise = NoiseGenerator(params=imu.accel_noise.params,
+                                           fs_hz=fs_g / self._ratio, stream_base=_STREAM_ACCEL)
+        if imu.recording is not None:
+            imu.recording.check_rate(config.output_rate_hz)
+            self._playback_offset = imu.recording.start_offset(self.seed, _STREAM_PLAYBACK)
+        rng = np.random.default_rng([_STREAM_TURN_ON, 0, self.seed])
+        self.turn_on_bias_rad_s = np.asarray(imu.gyro.turn_on_bias_sigma_rad_s) * rng.standard_normal(3)
+        self.turn_on_bias_m_s2 = np.asarray(imu.accel.turn_on_bias_sigma_m_s2) * rng.standard_normal(3)
+        self.temp0_degc = float(config.temperature.at(np.zeros(1))[0])
+        self.n_samples = config.n_samples
+        self.output_rate_hz = config.output_rate_hz
+        self._block_index = 0
+        self._motion_state = config.motion.initial_state()
+        self._gyro_state = self._gyro_noise.initial_state(self.seed)
+        self._accel_state = self._accel_noise.initial_state(self.seed)
+        self._sampler_state = s.initial_state()
+        self._pending: SampleBlock | None = None
+
+    @property
+    def done(self) -> bool:
+        return self._block_index * BLOCK_SAMPLES >= self.n_samples and self._pending is None
+
+    def _next_block(self) -> SampleBlock:
+        cfg, j = self.config, self._block_index
+        bf, r, d = self._fine_block, self._ratio, self._decim
+        fine_idx = j * bf + np.arange(bf)
+        t_fine = fine_idx / self._fs_fine_true
+        kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state)
+        omega_s, f_s = ideal_signals(kin, cfg.environment, cfg.mounting)
+        temp = cfg.temperature.at(t_fine)
+        dtemp = temp - self.temp0_degc
+        gyro = apply_gyro_errors(cfg.imu.gyro, omega_s, f_s, dtemp, self.turn_on_bias_rad_s)
+        gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, j, bf, self.seed)
+        gyro += gn
+        acc_sel = slice(None, None, r)
+        accel = apply_accel_errors(cfg.imu.accel, f_s[acc_sel], dtemp[acc_sel], self.turn_on_bias_m_s2)
+        an, self._accel_state = self._accel_noise.block(self._accel_state, j, bf // r, self.seed)
+        accel += an
+        out_sel = slice(None, None, d)
+        index0 = j * BLOCK_SAMPLES
+        g_add = a_add = None
+        rec = cfg.imu.recording
+        if rec is not None:
+            a_add, g_add = rec.playback(self._playback_offset, index0, BLOCK_SAMPLES)
+        dig, self._sampler_state = cfg.sampling.digitise(
+            self._sampler_state, gyro, accel, g_add, a_add, temp[out_sel])
+        self._block_index += 1
+        idx = index0 + np.arange(BLOCK_SAMPLES)
+        q = kin.q_nb[out_sel]
+        block = SampleBlock(
+            index0=index0,
+            t_s=idx / self.output_rate_hz,
+            t_true_s=t_fine[out_sel],
+            q_nb=q,
+            euler_rad=rot.quat_to_euler(q),
+            omega_true_rad_s=omega_s[out_sel],
+            f_true_m_s2=f_s[out_sel],
+            temp_degc=temp[out_sel],
+            gyro_rad_s=dig.gyro_rad_s,
+            accel_m_s2=dig.accel_m_s2,
+            gyro_counts=dig.gyro_counts,
+            accel_counts=dig.accel_counts,
+            temp_counts=dig.temp_counts,
+        )
+        remaining = self.n_samples - index0
+        return block if remaining >= BLOCK_SAMPLES else block.slice(0, remaining)
+
+    def blocks(self) -> Iterator[SampleBlock]:
+        """The remaining generation blocks (the last one may be short)."""
+        while True:
+            b = self.read_block()
+            if b is None:
+                return
+            yield b
+
+    def read_block(self) -> SampleBlock | None:
+        """The next generation block (or what is left of a partly read one)."""
+        if self._pending is not None:
+            b, self._pending = self._pending, None
+            return b
+        if self._block_index * BLOCK_SAMPLES >= self.n_samples:
+            return None
+        return self._next_block()
+
+    def read(self, n: int) -> SampleBlock | None:
+        """The next ``n`` samples (fewer at the end), or ``None`` when the run is over."""
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        parts: list[SampleBlock] = []
+        have = 0
+        while have < n:
+            b = self.read_block()
+            if b is None:
+                break
+            take = min(n - have, b.n)
+            parts.append(b.slice(0, take))
+            if take < b.n:
+                self._pending = b.slice(take, b.n)
+            have += take
+        if not parts:
+            return None
+        return parts[0] if len(parts) == 1 else SampleBlock.concatenate(parts)
+
+
+def run(config: SimulationConfig, *, seed: int) -> SampleBlock:
+    """The whole batch: the concatenation of the simulation's blocks."""
+    return SampleBlock.concatenate(list(Simulation(config, seed=seed).blocks()))

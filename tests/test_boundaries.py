@@ -1,0 +1,33 @@
+"""sim_core is a library with no web in it (STYLE.md): checked on the source and at run time."""
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+FORBIDDEN = {"service", "fastapi", "starlette", "pydantic", "pydantic_settings", "uvicorn"}
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_sim_core_source_imports_no_web_code():
+    bad = []
+    for path in (ROOT / "sim_core").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            bad += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in FORBIDDEN]
+    assert not bad, bad
+
+
+def test_importing_sim_core_loads_no_web_module():
+    code = ("import sys, sim_core, sim_core.simulation, sim_core.presets, sim_core.recordings;"
+            "import pkgutil, importlib;"
+            "mods = pkgutil.walk_packages(sim_core.__path__, 'sim_core.');"
+            "[importlib.import_module(m.name) for m in mods];"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {sorted(FORBIDDEN)!r}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT)
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,164 @@
+"""The simulation: block-based reproducibility, outputs, and the model end to end."""
+
+import hashlib
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim_core.errors import AccelErrors, GyroErrors
+from sim_core.motion import Motion, constant_rates_law
+from sim_core.noise import AccelNoise, GyroNoise
+from sim_core.recordings import packaged_recording
+from sim_core.simulation import (
+    BLOCK_SAMPLES,
+    IdealSampling,
+    ImuModel,
+    SampleBlock,
+    Simulation,
+    SimulationConfig,
+    run,
+)
+from sim_core.temperature import LinearRampTemperature
+
+FULL_IMU = ImuModel(
+    gyro=GyroErrors(bias_rad_s=(0.01, -0.02, 0.005), nonorthogonality_rad=(0.001,) * 6,
+                    bias_tempco_rad_s_per_degc=(1e-4, 0, 0), turn_on_bias_sigma_rad_s=(1e-3,) * 3),
+    accel=AccelErrors(misalignment_rad=(0.002, -0.001, 0.003), scale_error=(0.01, 0, -0.01)),
+    gyro_noise=GyroNoise(density_rad_s_rthz=(8.7e-5,) * 3, bias_instability_rad_s=(2e-5,) * 3,
+                         rrw_rad_s_rts=(1e-6,) * 3, gm_sigma_rad_s=(1e-4,) * 3, gm_tau_s=5.0),
+    accel_noise=AccelNoise(density_m_s2_rthz=(4e-3,) * 3, bias_instability_m_s2=(1e-4,) * 3),
+)
+
+
+def _config(duration_s=5.3, fs=200.0, imu=FULL_IMU):
+    return SimulationConfig(
+        duration_s=duration_s, sampling=IdealSampling(fs_hz=fs), imu=imu,
+        motion=Motion(attitude=constant_rates_law(euler_rates_rad_s=(0.2, 0.1, -0.3))),
+        temperature=LinearRampTemperature(start_degc=20.0, rate_degc_s=0.5))
+
+
+def _all_arrays(b: SampleBlock):
+    return [b.t_s, b.q_nb, b.omega_true_rad_s, b.f_true_m_s2, b.temp_degc, b.gyro_rad_s,
+            b.accel_m_s2]
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 1000])
+def test_reads_of_any_size_equal_the_batch_bit_for_bit(chunk):
+    cfg = _config()
+    batch = run(cfg, seed=42)
+    assert batch.n == math.floor(5.3 * 200)
+    sim = Simulation(cfg, seed=42)
+    parts = []
+    while (b := sim.read(chunk)) is not None:
+        assert b.n <= chunk
+        parts.append(b)
+    got = SampleBlock.concatenate(parts)
+    for x, y in zip(_all_arrays(got), _all_arrays(batch), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert sim.done
+
+
+def test_seed_changes_noise_not_truth():
+    a, b = run(_config(), seed=1), run(_config(), seed=2)
+    np.testing.assert_array_equal(a.q_nb, b.q_nb)
+    assert not np.array_equal(a.gyro_rad_s, b.gyro_rad_s)
+
+
+_HASH_SNIPPET = """
+import hashlib, sys
+sys.path.insert(0, {root!r})
+from tests.test_simulation import _config
+from sim_core.simulation import run
+b = run(_config(), seed=9)
+print(hashlib.sha256(b.gyro_rad_s.tobytes() + b.accel_m_s2.tobytes()).hexdigest())
+"""
+
+
+def test_same_seed_same_bits_after_process_restart():
+    import pathlib
+
+    root = str(pathlib.Path(__file__).resolve().parents[1])
+    b = run(_config(), seed=9)
+    here = hashlib.sha256(b.gyro_rad_s.tobytes() + b.accel_m_s2.tobytes()).hexdigest()
+    out = subprocess.run([sys.executable, "-c", _HASH_SNIPPET.format(root=root)],
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == here
+
+
+def test_ideal_sensor_measures_truth_exactly():
+    b = run(_config(imu=ImuModel()), seed=0)
+    np.testing.assert_array_equal(b.gyro_rad_s, b.omega_true_rad_s)
+    np.testing.assert_array_equal(b.accel_m_s2, b.f_true_m_s2)
+    np.testing.assert_allclose(np.linalg.norm(b.f_true_m_s2, axis=1), 9.80665, rtol=1e-13)
+
+
+def test_temperature_drives_gyro_bias():
+    imu = ImuModel(gyro=GyroErrors(bias_rad_s=(0.01, 0, 0), bias_tempco_rad_s_per_degc=(2e-4, 0, 0)))
+    cfg = SimulationConfig(duration_s=20.0, sampling=IdealSampling(fs_hz=50.0), imu=imu,
+                           temperature=LinearRampTemperature(start_degc=25.0, rate_degc_s=1.0))
+    b = run(cfg, seed=0)
+    # at rest: w_x = B(T0) + K_T (T - T0) with T - T0 = t
+    np.testing.assert_allclose(b.gyro_rad_s[:, 0], 0.01 + 2e-4 * b.t_s, atol=1e-15)
+    np.testing.assert_allclose(b.temp_degc, 25.0 + b.t_s)
+
+
+def test_white_noise_sigma_follows_datasheet_density():
+    # one-sided density N_d: sigma at fs = N_d sqrt(fs / 2); 0.005 deg/s/rtHz at 200 Hz
+    nd = math.radians(0.005)
+    imu = ImuModel(gyro_noise=GyroNoise(density_rad_s_rthz=(nd,) * 3))
+    b = run(SimulationConfig(duration_s=200.0, sampling=IdealSampling(fs_hz=200.0), imu=imu), seed=3)
+    sd = (b.gyro_rad_s - b.omega_true_rad_s).std(axis=0)
+    # 40 000 samples: the sample std is within 3 * 1/sqrt(2N) = 1.1 % of sigma
+    np.testing.assert_allclose(sd, nd * math.sqrt(100.0), rtol=0.011)
+
+
+def test_noise_terms_have_independent_streams():
+    base = ImuModel(gyro_noise=GyroNoise(density_rad_s_rthz=(1e-3,) * 3))
+    more = ImuModel(gyro_noise=GyroNoise(density_rad_s_rthz=(1e-3,) * 3, rrw_rad_s_rts=(1e-4,) * 3),
+                    accel_noise=AccelNoise(density_m_s2_rthz=(1e-3,) * 3))
+    a, b = run(_config(imu=base), seed=5), run(_config(imu=more), seed=5)
+    # adding a random walk adds to the same white noise: the difference is the (smooth) walk
+    d = np.diff(b.gyro_rad_s - a.gyro_rad_s, axis=0)
+    assert np.max(np.abs(d)) < 1e-4 * math.sqrt(8 / 200.0) * 6
+
+
+def test_noise_density_and_arw_are_exclusive():
+    with pytest.raises(ValueError, match="either density_rad_s_rthz .* or arw_rad_rts"):
+        GyroNoise(density_rad_s_rthz=(1e-3,) * 3, arw_rad_rts=(1e-3,) * 3)
+    g = GyroNoise(density_rad_s_rthz=(1e-3,) * 3)
+    assert g.params.white_allan[0] == pytest.approx(1e-3 / math.sqrt(2))
+
+
+def test_playback_of_real_recording():
+    rec = packaged_recording()
+    imu = ImuModel(recording=rec)
+    cfg = SimulationConfig(duration_s=600.0, sampling=IdealSampling(fs_hz=100.0), imu=imu)
+    b = run(cfg, seed=4)
+    noise = b.gyro_rad_s - b.omega_true_rad_s
+    n = rec.n_samples
+    # 600 s > 449 s: the playback wraps; mean removed
+    np.testing.assert_allclose(noise[:n].mean(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_array_equal(noise[:10], noise[n:n + 10])
+    off = rec.start_offset(4, 950)
+    np.testing.assert_allclose(noise[0], rec.gyro_rad_s[off])
+    # another seed starts elsewhere
+    assert rec.start_offset(5, 950) != off
+    # a rate mismatch is an error
+    with pytest.raises(ValueError, match="100.0 Hz but the output rate is 200.0 Hz"):
+        Simulation(SimulationConfig(duration_s=1.0, sampling=IdealSampling(fs_hz=200.0), imu=imu),
+                   seed=0)
+
+
+def test_bad_seed_and_duration():
+    with pytest.raises(ValueError, match="seed"):
+        Simulation(_config(), seed=-1)
+    with pytest.raises(ValueError, match="duration_s"):
+        _config(duration_s=0.0)
+
+
+def test_block_constant():
+    # part of the reproducibility contract: changing it changes every seeded result
+    assert BLOCK_SAMPLES == 1024
