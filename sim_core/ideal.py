@@ -65,16 +65,21 @@ def ideal_signals(
       specific force at the sensor, lever-arm terms from the body rate relative to N
       (the Earth's rate is too small to matter for a lever arm of a bench setup).
     """
-    r_nb = rot.quat_to_matrix(kin.q_nb)
     w_b = kin.omega_b_rad_s
     g_n = env.g_n_m_s2
-    f_b = np.einsum("nji,nj->ni", r_nb, kin.a_n_m_s2 - g_n)
+    a_n = kin.a_n_m_s2
+    w_ie = env.omega_ie_n_rad_s
+    if np.any(a_n) or np.any(w_ie):
+        r_nb = rot.quat_to_matrix(kin.q_nb)
+        f_b = np.einsum("nji,nj->ni", r_nb, a_n - g_n)
+        if np.any(w_ie):
+            w_b = w_b + np.einsum("nji,j->ni", r_nb, w_ie)
+    else:
+        # at no linear acceleration only gravity (nav Z) matters: f_b = g * (row 2 of r_nb)
+        f_b = rot.quat_to_matrix_rows(kin.q_nb, (2,))[:, 0, :] * (-g_n[2])
     r = np.asarray(mounting.lever_arm_b_m, dtype=np.float64)
     if np.any(r != 0.0):
         f_b = f_b + np.cross(kin.alpha_b_rad_s2, r) + np.cross(w_b, np.cross(w_b, r))
-    w_ie = env.omega_ie_n_rad_s
-    if np.any(w_ie != 0.0):
-        w_b = w_b + np.einsum("nji,j->ni", r_nb, w_ie)
     r_bs = mounting.r_bs
     if np.array_equal(r_bs, np.eye(3)):
         return w_b, f_b

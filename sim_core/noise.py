@@ -17,10 +17,10 @@ Conventions (the ones simulators disagree on, stated once):
 * ``gm_sigma_*``, ``gm_tau_s``: an extra Gauss-Markov bias of that stationary sigma and
   correlation time.
 
-Slow processes (bias instability, random walk, Gauss-Markov) are generated at a reduced
-rate ``fs / D`` (D a power of two, at least 20 samples per correlation time, 100 Hz for the
-random walk) and linearly interpolated: their power above that rate is negligible, and it
-keeps the cost near that of the white noise alone.
+Slow processes (bias instability, random walk, Gauss-Markov) are generated at one reduced
+rate ``fs / D`` (D a power of two <= 64, at least 20 samples per shortest correlation time,
+100 Hz for the random walk), summed and linearly interpolated: their power above that rate
+is negligible, and it keeps the cost near that of the white noise alone.
 
 Randomness is drawn per fixed-size block from ``default_rng([stream_id, block_index, seed])``
 so that any term, any block, is reproducible on its own.
@@ -178,43 +178,48 @@ def flicker_terms(tau_min_s: float, tau_max_s: float) -> tuple[Array, float]:
 
 @dataclass(frozen=True, kw_only=True)
 class _SlowTerm:
-    """One slow process: AR(1) with coefficient phi (1 = random walk) at rate fs / decim."""
+    """One slow process: AR(1) with coefficient phi (1 = random walk) at the slow rate."""
 
     sigma: Array  # (3,) stationary sigma (GM) or per-slow-sample step sigma (random walk)
     phi: float
-    decim: int
     stream: int
     walk: bool
 
 
-def _decimation(fs_hz: float, min_rate_hz: float) -> int:
+def slow_decimation(params: NoiseParams, fs_hz: float) -> int:
+    """One reduced rate ``fs / D`` for all slow terms of a triad: the largest power of two
+    D <= 64 keeping 20 slow samples per shortest correlation time and 100 Hz for a walk."""
+    need_hz = 1.0
+    if any(params.bias_instability):
+        need_hz = max(need_hz, 20.0 / float(flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)[0][0]))
+    if any(params.gm_sigma):
+        need_hz = max(need_hz, 20.0 / params.gm_tau_s)
+    if any(params.rrw):
+        need_hz = max(need_hz, 100.0)
     d = 1
-    while d * 2 <= MAX_DECIMATION and fs_hz / (d * 2) >= min_rate_hz:
+    while d * 2 <= MAX_DECIMATION and fs_hz / (d * 2) >= need_hz:
         d *= 2
     return d
 
 
 def slow_terms(params: NoiseParams, fs_hz: float, stream_base: int) -> tuple[_SlowTerm, ...]:
-    """The slow processes of ``params`` at sample rate ``fs_hz``, with their rng streams."""
+    """The slow processes of ``params`` at the slow rate ``fs_hz / slow_decimation``."""
+    dt = slow_decimation(params, fs_hz) / fs_hz
     terms: list[_SlowTerm] = []
     bi = np.asarray(params.bias_instability)
     if np.any(bi):
         tcs, var1 = flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)
         sig = 0.664 * bi * math.sqrt(var1)
         for i, tc in enumerate(tcs):
-            d = _decimation(fs_hz, 20.0 / tc)
-            terms.append(_SlowTerm(sigma=sig, phi=math.exp(-d / (fs_hz * tc)), decim=d,
-                                   stream=stream_base + 10 + i, walk=False))
+            terms.append(_SlowTerm(sigma=sig, phi=math.exp(-dt / tc), stream=stream_base + 10 + i,
+                                   walk=False))
     gm = np.asarray(params.gm_sigma)
     if np.any(gm):
-        d = _decimation(fs_hz, 20.0 / params.gm_tau_s)
-        terms.append(_SlowTerm(sigma=gm, phi=math.exp(-d / (fs_hz * params.gm_tau_s)), decim=d,
-                               stream=stream_base + 3, walk=False))
+        terms.append(_SlowTerm(sigma=gm, phi=math.exp(-dt / params.gm_tau_s), stream=stream_base + 3,
+                               walk=False))
     rrw = np.asarray(params.rrw)
     if np.any(rrw):
-        d = _decimation(fs_hz, 100.0)
-        terms.append(_SlowTerm(sigma=rrw * math.sqrt(d / fs_hz), phi=1.0, decim=d,
-                               stream=stream_base + 2, walk=True))
+        terms.append(_SlowTerm(sigma=rrw * math.sqrt(dt), phi=1.0, stream=stream_base + 2, walk=True))
     return tuple(terms)
 
 
@@ -224,18 +229,21 @@ class NoiseGenerator:
 
     ``initial_state(seed)`` then ``block(state, block_index, n, seed) -> (noise, state)``;
     ``n`` must be a multiple of :data:`MAX_DECIMATION` (the simulation's blocks are), so the
-    slow processes have whole slow samples in every block.
+    slow processes have whole slow samples in every block. The state is the last slow
+    sample of each slow term.
     """
 
     params: NoiseParams
     fs_hz: float
     stream_base: int
     _terms: tuple[_SlowTerm, ...] = field(init=False, repr=False, compare=False)
+    _decim: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
             raise ValueError(f"fs_hz must be > 0, got {self.fs_hz!r}")
         object.__setattr__(self, "_terms", slow_terms(self.params, self.fs_hz, self.stream_base))
+        object.__setattr__(self, "_decim", slow_decimation(self.params, self.fs_hz))
 
     @property
     def white_sigma(self) -> Array:
@@ -255,30 +263,43 @@ class NoiseGenerator:
         """Noise (n, 3) of block ``block_index`` and the state after it."""
         if n % MAX_DECIMATION:
             raise ValueError(f"n must be a multiple of {MAX_DECIMATION}, got {n}")
-        out = np.zeros((n, 3))
         ws = self.white_sigma
         if np.any(ws):
             rng = np.random.default_rng([self.stream_base + 1, block_index, seed])
-            out += ws * rng.standard_normal((n, 3))
+            out = rng.standard_normal((n, 3))
+            out *= ws
+        else:
+            out = np.zeros((n, 3))
+        if not self._terms:
+            return out, state
+        d = self._decim
+        m = n // d
+        slow = np.zeros((m, 3))
+        last_sum = np.zeros(3)
         new_state = []
         for term, last in zip(self._terms, state, strict=True):
-            m = n // term.decim
             rng = np.random.default_rng([term.stream, block_index, seed])
             e = rng.standard_normal((m, 3))
             if term.walk:
-                x = last + np.cumsum(e * term.sigma, axis=0)
+                e *= term.sigma
+                x = np.cumsum(e, axis=0)
+                x += last
             else:
-                drive = e * (term.sigma * math.sqrt(1.0 - term.phi * term.phi))
-                x, _ = lfilter([1.0], [1.0, -term.phi], drive, axis=0,
-                               zi=(term.phi * last)[None, :])
-            prev = np.concatenate([last[None, :], x[:-1]], axis=0)
-            if term.decim == 1:
-                out += x
-            else:
-                frac = (np.arange(1, term.decim + 1) / term.decim)[None, :, None]
-                interp = prev[:, None, :] + (x - prev)[:, None, :] * frac
-                out += interp.reshape(n, 3)
+                e *= term.sigma * math.sqrt(1.0 - term.phi * term.phi)
+                x, _ = lfilter([1.0], [1.0, -term.phi], e, axis=0, zi=(term.phi * last)[None, :])
+            slow += x
+            last_sum += last
             new_state.append(x[-1].copy())
+        # linear interpolation between slow samples (one slow sample of delay): the sum of
+        # the terms is interpolated once.
+        if d == 1:
+            out += slow
+        else:
+            prev = np.concatenate([last_sum[None, :], slow[:-1]], axis=0)
+            frac = (np.arange(1, d + 1) / d)[None, :, None]
+            view = out.reshape(m, d, 3)
+            view += prev[:, None, :]
+            view += (slow - prev)[:, None, :] * frac
         return out, tuple(new_state)
 
 

@@ -202,6 +202,17 @@ class Profile:
         d2 = np.zeros(t.shape)
         if not self.segments:
             return val, d1, d2
+        if len(self.segments) == 1 and tb["kind"][0] == _SINE and math.isinf(self.duration_s):
+            # the common vibration / oscillation case: no segment lookup
+            ph = tb["omega"][0] * np.maximum(t, 0.0) + tb["phase"][0]
+            amp, om = tb["amp"][0], tb["omega"][0]
+            after = t >= 0.0
+            val = np.where(after, tb["offset"][0] + amp * np.sin(ph), self.initial)
+            if order >= 1:
+                d1 = np.where(after, amp * om * np.cos(ph), 0.0)
+            if order >= 2:
+                d2 = np.where(after, -amp * om * om * np.sin(ph), 0.0)
+            return val, d1, d2
         idx = np.searchsorted(tb["start"], t, side="right") - 1
         past_end = t >= tb["end_t"][0]
         active = (idx >= 0) & ~past_end
@@ -215,9 +226,13 @@ class Profile:
         # ramp: move then hold
         moving = tau < tb["move_s"][i]
         ramp = np.where(moving, lin, v0 + slope * tb["move_s"][i])
-        ph = tb["omega"][i] * tau + tb["phase"][i]
-        amp, om = tb["amp"][i], tb["omega"][i]
-        sine = tb["offset"][i] + amp * np.sin(ph)
+        has_sine = bool(np.any(tb["kind"] == _SINE))
+        if has_sine:
+            ph = tb["omega"][i] * tau + tb["phase"][i]
+            amp, om = tb["amp"][i], tb["omega"][i]
+            sine = tb["offset"][i] + amp * np.sin(ph)
+        else:
+            sine = lin
         v = np.select([kind == _HOLD, kind == _SLOPE, kind == _RAMP], [v0, lin, ramp], sine)
         val = np.where(active, v, val)
         val = np.where(past_end, tb["end_v"][0], val)
@@ -225,10 +240,10 @@ class Profile:
             s1 = np.select(
                 [kind == _HOLD, kind == _SLOPE, kind == _RAMP],
                 [np.zeros_like(v0), slope, np.where(moving, slope, 0.0)],
-                amp * om * np.cos(ph),
+                amp * om * np.cos(ph) if has_sine else 0.0,
             )
             d1 = np.where(active, s1, 0.0)
-        if order >= 2:
+        if order >= 2 and has_sine:
             s2 = np.where(kind == _SINE, -amp * om * om * np.sin(ph), 0.0)
             d2 = np.where(active, s2, 0.0)
         return val, d1, d2

@@ -149,19 +149,64 @@ def matrix_to_quat(r_nb: Array) -> Array:
 
 
 def euler_to_quat(euler_rad: Array) -> Array:
-    """``q_nb`` from Euler angles (..., 3): ``qz(phi) * qx(theta) * qy(psi)``."""
+    """``q_nb`` from Euler angles (..., 3): ``qz(phi) * qx(theta) * qy(psi)``, multiplied out.
+
+    The result is unit by construction; its scalar part may be negative (both signs are the
+    same rotation).
+    """
     e = np.asarray(euler_rad, dtype=np.float64)
     h = 0.5 * e
-    zero = np.zeros(e.shape[:-1])
-    qz = np.stack([np.cos(h[..., 0]), zero, zero, np.sin(h[..., 0])], axis=-1)
-    qx = np.stack([np.cos(h[..., 1]), np.sin(h[..., 1]), zero, zero], axis=-1)
-    qy = np.stack([np.cos(h[..., 2]), zero, np.sin(h[..., 2]), zero], axis=-1)
-    return quat_normalize(quat_multiply(quat_multiply(qz, qx), qy))
+    cz, sz = np.cos(h[..., 0]), np.sin(h[..., 0])
+    cx, sx = np.cos(h[..., 1]), np.sin(h[..., 1])
+    cy, sy = np.cos(h[..., 2]), np.sin(h[..., 2])
+    q = np.empty(e.shape[:-1] + (4,))
+    czcx, szsx, czsx, szcx = cz * cx, sz * sx, cz * sx, sz * cx
+    q[..., 0] = czcx * cy - szsx * sy
+    q[..., 1] = czsx * cy - szcx * sy
+    q[..., 2] = czcx * sy + szsx * cy
+    q[..., 3] = szcx * cy + czsx * sy
+    return q
 
 
 def quat_to_euler(q_nb: Array) -> Array:
-    """Euler angles (..., 3) [heading, pitch, roll] of ``q_nb`` (..., 4)."""
-    return matrix_to_euler(quat_to_matrix(q_nb))
+    """Euler angles (..., 3) [heading, pitch, roll] of a unit ``q_nb`` (..., 4).
+
+    Only the five matrix elements :func:`matrix_to_euler` reads are formed.
+    """
+    q = np.asarray(q_nb, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    r21 = 2 * (y * z + w * x)
+    r20 = 2 * (x * z - w * y)
+    r22 = 1 - 2 * (x * x + y * y)
+    r01 = 2 * (x * y - w * z)
+    r11 = 1 - 2 * (x * x + z * z)
+    theta = np.arcsin(np.clip(r21, -1.0, 1.0))
+    return np.stack([np.arctan2(-r01, r11), theta, np.arctan2(-r20, r22)], axis=-1)
+
+
+def quat_to_matrix_rows(q_nb: Array, rows: tuple[int, ...]) -> Array:
+    """Selected rows of the rotation matrix of ``q_nb``: (..., 4) -> (..., len(rows), 3).
+
+    Row ``i`` of ``r_nb`` holds the body-frame components of nav axis ``i``, so
+    ``r_nb.T @ v_n`` for a ``v_n`` with only those components needs only those rows.
+    """
+    q = np.asarray(q_nb, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(q.shape[:-1] + (len(rows), 3))
+    for k, i in enumerate(rows):
+        if i == 0:
+            out[..., k, 0] = 1 - 2 * (y * y + z * z)
+            out[..., k, 1] = 2 * (x * y - w * z)
+            out[..., k, 2] = 2 * (x * z + w * y)
+        elif i == 1:
+            out[..., k, 0] = 2 * (x * y + w * z)
+            out[..., k, 1] = 1 - 2 * (x * x + z * z)
+            out[..., k, 2] = 2 * (y * z - w * x)
+        else:
+            out[..., k, 0] = 2 * (x * z - w * y)
+            out[..., k, 1] = 2 * (y * z + w * x)
+            out[..., k, 2] = 1 - 2 * (x * x + y * y)
+    return out
 
 
 def rotvec_to_quat(rotvec_rad: Array) -> Array:

@@ -6,7 +6,7 @@ Pipeline per block (MODEL.md section 6):
     the internal rate -> sampler (ideal sampling, or the chip's DLPF, decimation, ADC) with
     recorded noise added at the output rate -> outputs
 
-Blocks are always cut the same way (:data:`BLOCK_SAMPLES` output samples), whatever the
+Blocks are always cut the same way (:func:`block_samples` output samples), whatever the
 consumer asks for, and every random draw is keyed by ``(stream, block_index, seed)``; so a
 batch, a stream, and any sequence of ``read(n)`` calls give the same samples bit for bit,
 in this process or another.
@@ -33,7 +33,17 @@ from sim_core.temperature import ConstantTemperature, TemperatureProfile
 
 Array = NDArray[np.float64]
 
-BLOCK_SAMPLES = 1024  # output samples per generation block (part of the reproducibility contract)
+FINE_BLOCK_TARGET = 32768  # internal samples per generation block, about (fits in cache, amortises calls)
+
+
+def block_samples(decimation: int) -> int:
+    """Output samples per generation block for a sampler decimating by ``decimation``.
+
+    Part of the reproducibility contract (the random keys are per block): a multiple of 512
+    near ``FINE_BLOCK_TARGET / decimation``, at least 512, so every internal grid (gyro,
+    accel at 1/8 of it, slow noise at 1/64) has whole samples in every block.
+    """
+    return max(512, (FINE_BLOCK_TARGET // decimation) // 512 * 512)
 MAX_SEED = 2**63 - 1
 
 _STREAM_ACCEL = 100
@@ -215,6 +225,17 @@ class SampleBlock:
         return SampleBlock(**kw)
 
 
+@dataclass(frozen=True, kw_only=True)
+class Resume:
+    """Where a continuation starts: time, random-key offset and the carried states."""
+
+    start_s: float
+    key_base: int
+    motion_state: Any
+    gyro_state: Any
+    accel_state: Any
+
+
 def check_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed <= MAX_SEED:
         raise ValueError(f"seed must be an integer in [0, 2^63 - 1], got {seed!r}")
@@ -229,14 +250,15 @@ class Simulation:
     same samples as :func:`run`.
     """
 
-    def __init__(self, config: SimulationConfig, *, seed: int) -> None:
+    def __init__(self, config: SimulationConfig, *, seed: int, resume: Resume | None = None) -> None:
         self.config = config
         self.seed = check_seed(seed)
         self.model_version = MODEL_VERSION
         s = config.sampling
         self._decim = int(s.decimation)
         self._ratio = int(s.accel_ratio)
-        self._fine_block = BLOCK_SAMPLES * self._decim
+        self.block_samples = block_samples(self._decim)
+        self._fine_block = self.block_samples * self._decim
         if self._fine_block % self._ratio or (self._fine_block // self._ratio) % 64:
             raise ValueError("sampler rates do not fit the generation block")  # pragma: no cover
         fs_g = s.gyro_rate_hz
@@ -261,41 +283,62 @@ class Simulation:
         self._accel_state = self._accel_noise.initial_state(self.seed)
         self._sampler_state = s.initial_state()
         self._pending: SampleBlock | None = None
+        self._t0_s = 0.0
+        self._key_base = 0
+        if resume is not None:
+            self._t0_s = resume.start_s
+            self._key_base = resume.key_base
+            self._motion_state = resume.motion_state
+            self._gyro_state = resume.gyro_state
+            self._accel_state = resume.accel_state
+
+    def resume_state(self, at_sample: int, key_base: int) -> Resume:
+        """What a simulation with other sampler settings needs to continue this one from
+        output sample ``at_sample`` (same power-on: same turn-on bias, same T0, same motion).
+
+        ``key_base`` offsets the block index of every random key, so the continuation's noise
+        is new, not a replay of this run's first blocks.
+        """
+        true_rate_hz = self.output_rate_hz * self.config.sampling.clock_scale
+        return Resume(start_s=self._t0_s + at_sample / true_rate_hz,
+                      key_base=key_base, motion_state=self._motion_state,
+                      gyro_state=self._gyro_state, accel_state=self._accel_state)
 
     @property
     def done(self) -> bool:
-        return self._block_index * BLOCK_SAMPLES >= self.n_samples and self._pending is None
+        return self._block_index * self.block_samples >= self.n_samples and self._pending is None
 
     def _next_block(self) -> SampleBlock:
         cfg, j = self.config, self._block_index
         bf, r, d = self._fine_block, self._ratio, self._decim
+        key = self._key_base + j
         fine_idx = j * bf + np.arange(bf)
-        t_fine = fine_idx / self._fs_fine_true
+        t_fine = self._t0_s + fine_idx / self._fs_fine_true
         kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state)
         omega_s, f_s = ideal_signals(kin, cfg.environment, cfg.mounting)
         temp = cfg.temperature.at(t_fine)
         dtemp = temp - self.temp0_degc
         gyro = apply_gyro_errors(cfg.imu.gyro, omega_s, f_s, dtemp, self.turn_on_bias_rad_s)
-        gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, j, bf, self.seed)
+        gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, key, bf, self.seed)
         gyro += gn
         acc_sel = slice(None, None, r)
         accel = apply_accel_errors(cfg.imu.accel, f_s[acc_sel], dtemp[acc_sel], self.turn_on_bias_m_s2)
-        an, self._accel_state = self._accel_noise.block(self._accel_state, j, bf // r, self.seed)
+        an, self._accel_state = self._accel_noise.block(self._accel_state, key, bf // r, self.seed)
         accel += an
         out_sel = slice(None, None, d)
-        index0 = j * BLOCK_SAMPLES
+        index0 = j * self.block_samples
         g_add = a_add = None
         rec = cfg.imu.recording
         if rec is not None:
-            a_add, g_add = rec.playback(self._playback_offset, index0, BLOCK_SAMPLES)
+            a_add, g_add = rec.playback(self._playback_offset, index0, self.block_samples)
         dig, self._sampler_state = cfg.sampling.digitise(
             self._sampler_state, gyro, accel, g_add, a_add, temp[out_sel])
         self._block_index += 1
-        idx = index0 + np.arange(BLOCK_SAMPLES)
+        idx = index0 + np.arange(self.block_samples)
         q = kin.q_nb[out_sel]
         block = SampleBlock(
             index0=index0,
-            t_s=idx / self.output_rate_hz,
+            t_s=self._t0_s + idx / self.output_rate_hz,
             t_true_s=t_fine[out_sel],
             q_nb=q,
             euler_rad=rot.quat_to_euler(q),
@@ -309,7 +352,7 @@ class Simulation:
             temp_counts=dig.temp_counts,
         )
         remaining = self.n_samples - index0
-        return block if remaining >= BLOCK_SAMPLES else block.slice(0, remaining)
+        return block if remaining >= self.block_samples else block.slice(0, remaining)
 
     def blocks(self) -> Iterator[SampleBlock]:
         """The remaining generation blocks (the last one may be short)."""
@@ -324,7 +367,7 @@ class Simulation:
         if self._pending is not None:
             b, self._pending = self._pending, None
             return b
-        if self._block_index * BLOCK_SAMPLES >= self.n_samples:
+        if self._block_index * self.block_samples >= self.n_samples:
             return None
         return self._next_block()
 

@@ -53,7 +53,7 @@ def test_round_trips(euler):
     q = rot.euler_to_quat(euler)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
     np.testing.assert_allclose(rot.quat_to_matrix(q), r, atol=1e-14)
-    np.testing.assert_allclose(rot.matrix_to_quat(r), q, atol=1e-13)
+    np.testing.assert_allclose(rot.matrix_to_quat(r), rot.quat_normalize(q), atol=1e-13)  # same sign
     np.testing.assert_allclose(rot.quat_to_euler(q), euler, atol=1e-12)
 
 

@@ -13,12 +13,12 @@ from sim_core.motion import Motion, constant_rates_law
 from sim_core.noise import AccelNoise, GyroNoise
 from sim_core.recordings import packaged_recording
 from sim_core.simulation import (
-    BLOCK_SAMPLES,
     IdealSampling,
     ImuModel,
     SampleBlock,
     Simulation,
     SimulationConfig,
+    block_samples,
     run,
 )
 from sim_core.temperature import LinearRampTemperature
@@ -159,6 +159,6 @@ def test_bad_seed_and_duration():
         _config(duration_s=0.0)
 
 
-def test_block_constant():
-    # part of the reproducibility contract: changing it changes every seeded result
-    assert BLOCK_SAMPLES == 1024
+def test_block_sizes():
+    # part of the reproducibility contract: changing them changes every seeded result
+    assert [block_samples(d) for d in (1, 8, 80, 256)] == [32768, 4096, 512, 512]

@@ -1,0 +1,213 @@
+"""The chip's output chain as a :class:`~sim_core.simulation.Sampler` (MODEL.md section 6).
+
+    analog signal + noise at the internal rate -> DLPF -> SMPLRT_DIV decimation ->
+    (+ recorded noise at the output rate) -> ADC: range, LSB sensitivity, rounding,
+    int16 saturation -> counts, and physical units decoded from the counts
+
+MPU-6050 rates: gyro internal 8 kHz with DLPF_CFG 0/7, 1 kHz otherwise; accel 1 kHz; the
+output rate is ``gyro_rate / (1 + SMPLRT_DIV)``; above 1 kHz the accel samples repeat (the
+output takes the latest accel sample at or before each output instant). Other chips use
+their output data rate with ideal sampling (their filters are not emulated), and their own
+ranges and sensitivities.
+
+The chip's own clock may run fast or slow (``clock_error_ppm``): the world is sampled at
+the true instants ``n / (fs (1 + e))`` while the samples keep their nominal index.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_core.chip import dlpf
+from sim_core.chip.spec import MPU6050, ChipSpec
+from sim_core.simulation import DigitalOut
+
+Array = NDArray[np.float64]
+DEG = math.pi / 180.0
+G0 = 9.80665  # the chip's "g" for LSB/g: standard gravity
+MAX_CLOCK_ERROR_PPM = 50_000.0  # +/-5 %; the datasheet's +/-1 % fits well inside
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mpu6050Settings:
+    """The register fields that shape the output: FS_SEL, AFS_SEL, DLPF_CFG, SMPLRT_DIV."""
+
+    fs_sel: int = 0
+    afs_sel: int = 0
+    dlpf_cfg: int = 0
+    smplrt_div: int = 0
+
+    def __post_init__(self) -> None:
+        for name, hi in (("fs_sel", 3), ("afs_sel", 3), ("dlpf_cfg", 7), ("smplrt_div", 255)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                raise ValueError(f"{name} must be an integer in 0..{hi}, got {v!r}")
+
+    @property
+    def gyro_rate_hz(self) -> float:
+        return dlpf.gyro_internal_rate_hz(self.dlpf_cfg)
+
+    @property
+    def output_rate_hz(self) -> float:
+        """Sample rate = gyro output rate / (1 + SMPLRT_DIV)."""
+        return self.gyro_rate_hz / (1 + self.smplrt_div)
+
+
+def quantise(x_lsb: Array) -> NDArray[np.int16]:
+    """ADC: round to the nearest count (ties to even) and saturate at -32768..32767."""
+    return np.clip(np.rint(x_lsb), -32768, 32767).astype(np.int16)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mpu6050Chain:
+    """The MPU-6050 digital chain for fixed settings, as a sampler of the simulation."""
+
+    settings: Mpu6050Settings = field(default_factory=Mpu6050Settings)
+    clock_error_ppm: float = 0.0
+    spec: ChipSpec = MPU6050
+
+    def __post_init__(self) -> None:
+        e = self.clock_error_ppm
+        if not (math.isfinite(e) and abs(e) <= MAX_CLOCK_ERROR_PPM):
+            raise ValueError(f"clock_error_ppm must be within +/-{MAX_CLOCK_ERROR_PPM:g}, got {e!r}")
+
+    @property
+    def gyro_rate_hz(self) -> float:
+        return self.settings.gyro_rate_hz
+
+    @property
+    def accel_ratio(self) -> int:
+        return int(round(self.settings.gyro_rate_hz / dlpf.accel_internal_rate_hz(self.settings.dlpf_cfg)))
+
+    @property
+    def decimation(self) -> int:
+        return 1 + self.settings.smplrt_div
+
+    @property
+    def clock_scale(self) -> float:
+        return 1.0 + self.clock_error_ppm * 1e-6
+
+    @property
+    def gyro_filter(self) -> dlpf.DigitalFilter:
+        return dlpf.dlpf_design(self.settings.dlpf_cfg, "gyro")
+
+    @property
+    def accel_filter(self) -> dlpf.DigitalFilter:
+        return dlpf.dlpf_design(self.settings.dlpf_cfg, "accel")
+
+    @property
+    def gyro_lsb_per_rad_s(self) -> float:
+        return self.spec.gyro_lsb(self.settings.fs_sel) / DEG
+
+    @property
+    def accel_lsb_per_m_s2(self) -> float:
+        return self.spec.accel_lsb(self.settings.afs_sel) / G0
+
+    def initial_state(self) -> None:
+        """Filters start settled on the first input sample (set on the first block)."""
+        return None
+
+    def filter_blocks(
+        self, state: Any, gyro_rad_s: Array, accel_m_s2: Array
+    ) -> tuple[Array, Array, Any]:
+        """DLPF both sensors at their internal rates; returns (gyro, accel, state)."""
+        gf, af = self.gyro_filter, self.accel_filter
+        if state is None:
+            state = (dlpf.filter_steady_state(gf, gyro_rad_s[0]),
+                     dlpf.filter_steady_state(af, accel_m_s2[0]))
+        g, gz = dlpf.filter_step(gf, state[0], gyro_rad_s)
+        a, az = dlpf.filter_step(af, state[1], accel_m_s2)
+        return g, a, (gz, az)
+
+    def decimate(self, gyro: Array, accel: Array) -> tuple[Array, Array]:
+        """Output samples: every D-th gyro sample and the latest accel sample at that instant."""
+        d, r = self.decimation, self.accel_ratio
+        n_out = gyro.shape[0] // d
+        k = np.arange(n_out) * d
+        return gyro[k], accel[k // r]
+
+    def digitise(
+        self,
+        state: Any,
+        gyro_rad_s: Array,
+        accel_m_s2: Array,
+        gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None,
+        temp_degc: Array,
+    ) -> tuple[DigitalOut, Any]:
+        g, a, state = self.filter_blocks(state, gyro_rad_s, accel_m_s2)
+        g, a = self.decimate(g, a)
+        if gyro_add_rad_s is not None:
+            g = g + gyro_add_rad_s
+        if accel_add_m_s2 is not None:
+            a = a + accel_add_m_s2
+        gk, ak = self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2
+        gc, ac = quantise(g * gk), quantise(a * ak)
+        tc = quantise(self.spec.temp_counts(temp_degc))
+        return DigitalOut(gyro_rad_s=gc / gk, accel_m_s2=ac / ak, gyro_counts=gc,
+                          accel_counts=ac, temp_counts=tc), state
+
+
+@dataclass(frozen=True, kw_only=True)
+class OdrChain:
+    """Another chip: ideal sampling at its output data rate, then its own ADC scaling.
+
+    Its internal filters are not emulated (documented in ``docs/chip.md``); the range codes
+    and sensitivities are those of ``spec``.
+    """
+
+    spec: ChipSpec
+    odr_hz: float
+    gyro_range_code: int
+    accel_range_code: int
+    clock_error_ppm: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.spec.gyro_lsb(self.gyro_range_code)
+        self.spec.accel_lsb(self.accel_range_code)
+        if not (math.isfinite(self.odr_hz) and 0 < self.odr_hz <= 32_000):
+            raise ValueError(f"odr_hz must be in (0, 32000], got {self.odr_hz!r}")
+        if not (math.isfinite(self.clock_error_ppm) and abs(self.clock_error_ppm) <= MAX_CLOCK_ERROR_PPM):
+            raise ValueError(f"clock_error_ppm must be within +/-{MAX_CLOCK_ERROR_PPM:g}")
+
+    @property
+    def gyro_rate_hz(self) -> float:
+        return self.odr_hz
+
+    @property
+    def accel_ratio(self) -> int:
+        return 1
+
+    @property
+    def decimation(self) -> int:
+        return 1
+
+    @property
+    def clock_scale(self) -> float:
+        return 1.0 + self.clock_error_ppm * 1e-6
+
+    def initial_state(self) -> None:
+        return None
+
+    def digitise(
+        self,
+        state: None,
+        gyro_rad_s: Array,
+        accel_m_s2: Array,
+        gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None,
+        temp_degc: Array,
+    ) -> tuple[DigitalOut, None]:
+        g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
+        a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+        gk = self.spec.gyro_lsb(self.gyro_range_code) / DEG
+        ak = self.spec.accel_lsb(self.accel_range_code) / G0
+        gc, ac = quantise(g * gk), quantise(a * ak)
+        tc = quantise(self.spec.temp_counts(temp_degc))
+        return DigitalOut(gyro_rad_s=gc / gk, accel_m_s2=ac / ak, gyro_counts=gc,
+                          accel_counts=ac, temp_counts=tc), None
