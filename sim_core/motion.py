@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,8 +48,14 @@ class Kinematics:
 class AttitudeLaw(Protocol):
     def initial_state(self) -> Any: ...
 
-    def attitude(self, t_s: Array, state: Any) -> tuple[Array, Array, Array, Any]:
-        """(q_nb (N,4), omega_b (N,3), alpha_b (N,3), new_state) at times t_s (N,)."""
+    def attitude(
+        self, t_s: Array, state: Any, with_alpha: bool = True
+    ) -> tuple[Array, Array, Array, Any]:
+        """(q_nb (N,4), omega_b (N,3), alpha_b (N,3), new_state) at times t_s (N,).
+
+        With ``with_alpha=False`` the angular acceleration is not computed (zeros): only a
+        lever arm needs it.
+        """
         ...
 
 
@@ -99,19 +105,21 @@ class EulerProfileLaw:
     def initial_state(self) -> None:
         return None
 
-    def euler(self, t_s: Array) -> tuple[Array, Array, Array]:
-        """Euler angles, rates and second derivatives, each (N, 3)."""
-        cols = [p.evaluate(t_s) for p in (self.heading, self.pitch, self.roll)]
+    def euler(self, t_s: Array, order: Literal[1, 2] = 2) -> tuple[Array, Array, Array]:
+        """Euler angles, rates and second derivatives, each (N, 3) (zeros above ``order``)."""
+        cols = [p.evaluate(t_s, order=order) for p in (self.heading, self.pitch, self.roll)]
         e = np.stack([c[0] for c in cols], axis=1)
         d1 = np.stack([c[1] for c in cols], axis=1)
         d2 = np.stack([c[2] for c in cols], axis=1)
         return e, d1, d2
 
-    def attitude(self, t_s: Array, state: None) -> tuple[Array, Array, Array, None]:
-        e, d1, d2 = self.euler(t_s)
+    def attitude(
+        self, t_s: Array, state: None, with_alpha: bool = True
+    ) -> tuple[Array, Array, Array, None]:
+        e, d1, d2 = self.euler(t_s, order=2 if with_alpha else 1)
         q = rot.euler_to_quat(e)
         w = euler_rates_to_body_rates(e, d1)
-        a = euler_accels_to_body_accels(e, d1, d2)
+        a = euler_accels_to_body_accels(e, d1, d2) if with_alpha else np.zeros_like(w)
         return q, w, a, None
 
 
@@ -176,7 +184,7 @@ class BodyRateLaw:
         return np.stack([c[0] for c in cols], axis=1), np.stack([c[1] for c in cols], axis=1)
 
     def attitude(
-        self, t_s: Array, state: tuple[float, Array]
+        self, t_s: Array, state: tuple[float, Array], with_alpha: bool = True
     ) -> tuple[Array, Array, Array, tuple[float, Array]]:
         t_prev, q_prev = state
         w, a = self.rates(t_s)
@@ -239,7 +247,9 @@ class RecordedAttitudeLaw:
     def initial_state(self) -> None:
         return None
 
-    def attitude(self, t_s: Array, state: None) -> tuple[Array, Array, Array, None]:
+    def attitude(
+        self, t_s: Array, state: None, with_alpha: bool = True
+    ) -> tuple[Array, Array, Array, None]:
         t = np.clip(np.asarray(t_s, dtype=np.float64), self.times_s[0], self.times_s[-1])
         inside = (t_s >= self.times_s[0]) & (t_s <= self.times_s[-1])
         r = self._spline(t)
@@ -249,7 +259,7 @@ class RecordedAttitudeLaw:
         # rotation maps body to reference, and the rate is the derivative of the rotation
         # vector mapped by the right Jacobian (tests check this against R^T dR/dt).
         w = self._spline(t, 1) * inside[:, None]
-        a = self._spline(t, 2) * inside[:, None]
+        a = self._spline(t, 2) * inside[:, None] if with_alpha else np.zeros_like(w)
         return q, w, a, None
 
 
@@ -348,9 +358,14 @@ class Motion:
     def initial_state(self) -> Any:
         return self.attitude.initial_state()
 
-    def evaluate(self, t_s: Array, state: Any) -> tuple[Kinematics, Any]:
-        """Kinematics at the block of times ``t_s`` (N,), and the state after it."""
+    def evaluate(
+        self, t_s: Array, state: Any, with_alpha: bool = True
+    ) -> tuple[Kinematics, Any]:
+        """Kinematics at the block of times ``t_s`` (N,), and the state after it.
+
+        ``with_alpha=False`` skips the angular acceleration (zeros), needed only by a lever arm.
+        """
         t = np.asarray(t_s, dtype=np.float64)
-        q, w, a, state = self.attitude.attitude(t, state)
+        q, w, a, state = self.attitude.attitude(t, state, with_alpha)
         lin = self.linear.accel(t) if self.linear is not None else np.zeros((t.size, 3))
         return Kinematics(t_s=t, q_nb=q, omega_b_rad_s=w, alpha_b_rad_s2=a, a_n_m_s2=lin), state

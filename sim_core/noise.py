@@ -18,7 +18,7 @@ Conventions (the ones simulators disagree on, stated once):
   correlation time.
 
 Slow processes (bias instability, random walk, Gauss-Markov) are generated at one reduced
-rate ``fs / D`` (D a power of two <= 64, at least 20 samples per shortest correlation time,
+rate ``fs / D`` (D a power of two <= 64, at least 5 samples per shortest correlation time,
 100 Hz for the random walk), summed and linearly interpolated: their power above that rate
 is negligible, and it keeps the cost near that of the white noise alone.
 
@@ -188,12 +188,17 @@ class _SlowTerm:
 
 def slow_decimation(params: NoiseParams, fs_hz: float) -> int:
     """One reduced rate ``fs / D`` for all slow terms of a triad: the largest power of two
-    D <= 64 keeping 20 slow samples per shortest correlation time and 100 Hz for a walk."""
+    D <= 64 keeping 5 slow samples per shortest correlation time and 100 Hz for a walk.
+
+    The AR(1) recursion is exact at any step; only the interpolation between slow samples
+    smooths what lies above the slow rate, where a process of that correlation time has
+    little power (its Allan deviation peaks near 1.9 Tc, i.e. 10 slow samples).
+    """
     need_hz = 1.0
     if any(params.bias_instability):
-        need_hz = max(need_hz, 20.0 / float(flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)[0][0]))
+        need_hz = max(need_hz, 5.0 / float(flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)[0][0]))
     if any(params.gm_sigma):
-        need_hz = max(need_hz, 20.0 / params.gm_tau_s)
+        need_hz = max(need_hz, 5.0 / params.gm_tau_s)
     if any(params.rrw):
         need_hz = max(need_hz, 100.0)
     d = 1

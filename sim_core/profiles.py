@@ -204,8 +204,16 @@ class Profile:
             return val, d1, d2
         if len(self.segments) == 1 and tb["kind"][0] == _SINE and math.isinf(self.duration_s):
             # the common vibration / oscillation case: no segment lookup
-            ph = tb["omega"][0] * np.maximum(t, 0.0) + tb["phase"][0]
             amp, om = tb["amp"][0], tb["omega"][0]
+            if t.size and float(t.min()) >= 0.0:  # the simulation's grid: no masking needed
+                ph = om * t + tb["phase"][0]
+                val = tb["offset"][0] + amp * np.sin(ph)
+                if order >= 1:
+                    d1 = (amp * om) * np.cos(ph)
+                if order >= 2:
+                    d2 = (-amp * om * om) * np.sin(ph)
+                return val, d1, d2
+            ph = om * np.maximum(t, 0.0) + tb["phase"][0]
             after = t >= 0.0
             val = np.where(after, tb["offset"][0] + amp * np.sin(ph), self.initial)
             if order >= 1:

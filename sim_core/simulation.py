@@ -283,6 +283,7 @@ class Simulation:
         self._accel_state = self._accel_noise.initial_state(self.seed)
         self._sampler_state = s.initial_state()
         self._pending: SampleBlock | None = None
+        self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
         self._t0_s = 0.0
         self._key_base = 0
         if resume is not None:
@@ -314,7 +315,7 @@ class Simulation:
         key = self._key_base + j
         fine_idx = j * bf + np.arange(bf)
         t_fine = self._t0_s + fine_idx / self._fs_fine_true
-        kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state)
+        kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state, self._needs_alpha)
         omega_s, f_s = ideal_signals(kin, cfg.environment, cfg.mounting)
         temp = cfg.temperature.at(t_fine)
         dtemp = temp - self.temp0_degc
