@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings, decimated_noise_correlation
 from sim_core.errors import AccelErrors, GyroErrors
 from sim_core.motion import EulerProfileLaw, Motion
 from sim_core.noise import AccelNoise, GyroNoise
@@ -96,8 +96,18 @@ def main(argv: list[str] | None = None) -> int:
             internal = rate * (1 + div)  # internal gyro samples per second of compute
             print(f"  DLPF_CFG {dlpf_cfg}, SMPLRT_DIV {div:3d} -> {out_hz:6.0f} Hz: "
                   f"{rate / 1e6:8.3f} M output "
-                  f"samples/s ({internal * gyro_hz / 1000.0 / 1e6:7.2f} M internal gyro samples/s; "
+                  f"samples/s ({internal / 1e6:7.2f} M internal gyro samples/s; "
                   f"{rate / out_hz:8.0f} x real time), {m} samples")
+    print("fast path (white noise drawn at the output rate with the DLPF's ENBW; where allowed):")
+    for dlpf_cfg, div in ((0, 79), (1, 9)):
+        s = Mpu6050Settings(dlpf_cfg=dlpf_cfg, smplrt_div=div)
+        rho = max(abs(r) for r in decimated_noise_correlation(s))
+        # the same long run for both (a fast-path block is 32 768 output samples = 328 s)
+        full_rate, _ = sim_rate(Mpu6050Chain(settings=s), 600.0, 1)
+        fast_rate, m = sim_rate(Mpu6050FastChain(settings=s), 600.0, repeat)
+        print(f"  DLPF_CFG {dlpf_cfg}, SMPLRT_DIV {div:3d} -> {s.output_rate_hz:6.0f} Hz: full "
+              f"{full_rate / 1e6:8.3f} M/s, fast {fast_rate / 1e6:8.3f} M/s = {fast_rate / full_rate:6.1f}x "
+              f"(output-noise correlation {rho:.3f} < 0.05), {m} samples")
     return 0
 
 

@@ -241,6 +241,7 @@ class NoiseGenerator:
     params: NoiseParams
     fs_hz: float
     stream_base: int
+    white_bandwidth_hz: float | None = None
     _terms: tuple[_SlowTerm, ...] = field(init=False, repr=False, compare=False)
     _decim: int = field(init=False, repr=False, compare=False)
 
@@ -252,8 +253,14 @@ class NoiseGenerator:
 
     @property
     def white_sigma(self) -> Array:
-        """Per-sample sigma of the white part: ``N_allan * sqrt(fs)``."""
-        return np.asarray(self.params.white_allan) * math.sqrt(self.fs_hz)
+        """Per-sample sigma of the white part: ``N_allan sqrt(2 B)`` = ``N_d sqrt(B)``.
+
+        ``B`` is ``fs / 2`` (white up to Nyquist: ``N_allan sqrt(fs)``) unless
+        ``white_bandwidth_hz`` says otherwise: the chip's fast path draws, at the output rate,
+        noise that has already passed a filter of that equivalent noise bandwidth.
+        """
+        two_b = self.fs_hz if self.white_bandwidth_hz is None else 2.0 * self.white_bandwidth_hz
+        return np.asarray(self.params.white_allan) * math.sqrt(two_b)
 
     def initial_state(self, seed: int) -> tuple[Array, ...]:
         """Last slow value of each term at t = 0: GM terms drawn stationary, walks at zero."""

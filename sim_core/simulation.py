@@ -86,6 +86,10 @@ class Sampler(Protocol):
     def decimation(self) -> int: ...  # internal gyro samples per output sample
     @property
     def clock_scale(self) -> float: ...  # true rate / nominal rate
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]: ...
+    # (gyro, accel): None = white noise up to the internal Nyquist rate; a number = the
+    # equivalent noise bandwidth of a filter the noise is taken to have passed already
 
     def initial_state(self) -> Any: ...
 
@@ -131,6 +135,10 @@ class IdealSampling:
     @property
     def clock_scale(self) -> float:
         return 1.0
+
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
+        return (None, None)
 
     def initial_state(self) -> None:
         return None
@@ -264,10 +272,11 @@ class Simulation:
         fs_g = s.gyro_rate_hz
         self._fs_fine_true = fs_g * s.clock_scale
         imu = config.imu
+        bw_g, bw_a = s.white_bandwidths_hz
         self._gyro_noise = NoiseGenerator(params=imu.gyro_noise.params, fs_hz=fs_g,
-                                          stream_base=_STREAM_GYRO)
-        self._accel_noise = NoiseGenerator(params=imu.accel_noise.params,
-                                           fs_hz=fs_g / self._ratio, stream_base=_STREAM_ACCEL)
+                                          stream_base=_STREAM_GYRO, white_bandwidth_hz=bw_g)
+        self._accel_noise = NoiseGenerator(params=imu.accel_noise.params, fs_hz=fs_g / self._ratio,
+                                           stream_base=_STREAM_ACCEL, white_bandwidth_hz=bw_a)
         if imu.recording is not None:
             imu.recording.check_rate(config.output_rate_hz)
             self._playback_offset = imu.recording.start_offset(self.seed, _STREAM_PLAYBACK)

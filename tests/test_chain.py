@@ -152,3 +152,34 @@ def test_gyro_bias_reaches_the_counts():
     imu = ImuModel(gyro=GyroErrors(bias_rad_s=(math.radians(1.0), 0, 0)))
     b = run(_cfg(Mpu6050Settings(dlpf_cfg=2), imu=imu), seed=0)
     assert np.all(b.gyro_counts[:, 0] == 131)
+
+
+def test_fast_path_matches_full_chain_statistically():
+    # DLPF_CFG 0 at 100 Hz: noise drawn at 100 Hz with RMS N_d sqrt(ENBW) instead of 8 kHz + DLPF
+    from sim_core.allan import overlapping_adev
+    from sim_core.chip.chain import Mpu6050FastChain
+    from sim_core.noise import AccelNoise
+
+    s = Mpu6050Settings(dlpf_cfg=0, smplrt_div=79)
+    imu = load_preset("mpu6050").imu_model()
+    imu = ImuModel(gyro_noise=imu.gyro_noise, accel_noise=AccelNoise(density_m_s2_rthz=(4e-3,) * 3))
+    full = run(SimulationConfig(duration_s=300.0, imu=imu, sampling=Mpu6050Chain(settings=s)), seed=1)
+    fast = run(SimulationConfig(duration_s=300.0, imu=imu, sampling=Mpu6050FastChain(settings=s)), seed=1)
+    assert fast.n == full.n == 30_000
+    for a, b in ((full.gyro_rad_s, fast.gyro_rad_s), (full.accel_m_s2, fast.accel_m_s2)):
+        # same RMS (30 000 samples: 1 % sampling error each) and same Allan curve
+        np.testing.assert_allclose(b.std(axis=0), a.std(axis=0), rtol=0.04)
+        ra = overlapping_adev(a, 100.0, taus_s=np.array([0.01, 0.1, 1.0, 10.0]))
+        rb = overlapping_adev(b, 100.0, taus_s=np.array([0.01, 0.1, 1.0, 10.0]))
+        np.testing.assert_allclose(rb.adev.mean(axis=1), ra.adev.mean(axis=1), rtol=0.10)
+    # the counts' scale and the truth are the same chain's
+    np.testing.assert_array_equal(fast.f_true_m_s2, full.f_true_m_s2)
+
+
+def test_fast_path_refuses_correlated_settings():
+    from sim_core.chip.chain import Mpu6050FastChain, decimated_noise_correlation
+
+    # DLPF_CFG 3 at 1 kHz: successive outputs of filtered noise correlate by ~0.95
+    assert decimated_noise_correlation(Mpu6050Settings(dlpf_cfg=3, smplrt_div=0))[0] > 0.9
+    with pytest.raises(ValueError, match="fast path needs uncorrelated output noise"):
+        Mpu6050FastChain(settings=Mpu6050Settings(dlpf_cfg=3, smplrt_div=0))

@@ -63,6 +63,25 @@ def quantise(x_lsb: Array) -> NDArray[np.int16]:
     return np.clip(np.rint(x_lsb), -32768, 32767).astype(np.int16)
 
 
+def adc(
+    spec: ChipSpec,
+    gyro_rad_s: Array,
+    accel_m_s2: Array,
+    gyro_add_rad_s: Array | None,
+    accel_add_m_s2: Array | None,
+    temp_degc: Array,
+    gyro_lsb_per_rad_s: float,
+    accel_lsb_per_m_s2: float,
+) -> DigitalOut:
+    """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts."""
+    g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
+    a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+    gc, ac = quantise(g * gyro_lsb_per_rad_s), quantise(a * accel_lsb_per_m_s2)
+    tc = quantise(spec.temp_counts(temp_degc))
+    return DigitalOut(gyro_rad_s=gc / gyro_lsb_per_rad_s, accel_m_s2=ac / accel_lsb_per_m_s2,
+                      gyro_counts=gc, accel_counts=ac, temp_counts=tc)
+
+
 @dataclass(frozen=True, kw_only=True)
 class Mpu6050Chain:
     """The MPU-6050 digital chain for fixed settings, as a sampler of the simulation."""
@@ -91,6 +110,10 @@ class Mpu6050Chain:
     @property
     def clock_scale(self) -> float:
         return 1.0 + self.clock_error_ppm * 1e-6
+
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
+        return (None, None)
 
     @property
     def gyro_filter(self) -> dlpf.DigitalFilter:
@@ -142,15 +165,8 @@ class Mpu6050Chain:
     ) -> tuple[DigitalOut, Any]:
         g, a, state = self.filter_blocks(state, gyro_rad_s, accel_m_s2)
         g, a = self.decimate(g, a)
-        if gyro_add_rad_s is not None:
-            g = g + gyro_add_rad_s
-        if accel_add_m_s2 is not None:
-            a = a + accel_add_m_s2
-        gk, ak = self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2
-        gc, ac = quantise(g * gk), quantise(a * ak)
-        tc = quantise(self.spec.temp_counts(temp_degc))
-        return DigitalOut(gyro_rad_s=gc / gk, accel_m_s2=ac / ak, gyro_counts=gc,
-                          accel_counts=ac, temp_counts=tc), state
+        return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
+                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), state
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -191,6 +207,10 @@ class OdrChain:
     def clock_scale(self) -> float:
         return 1.0 + self.clock_error_ppm * 1e-6
 
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
+        return (None, None)
+
     def initial_state(self) -> None:
         return None
 
@@ -203,11 +223,105 @@ class OdrChain:
         accel_add_m_s2: Array | None,
         temp_degc: Array,
     ) -> tuple[DigitalOut, None]:
-        g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
-        a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
         gk = self.spec.gyro_lsb(self.gyro_range_code) / DEG
         ak = self.spec.accel_lsb(self.accel_range_code) / G0
-        gc, ac = quantise(g * gk), quantise(a * ak)
-        tc = quantise(self.spec.temp_counts(temp_degc))
-        return DigitalOut(gyro_rad_s=gc / gk, accel_m_s2=ac / ak, gyro_counts=gc,
-                          accel_counts=ac, temp_counts=tc), None
+        return adc(self.spec, gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2, temp_degc,
+                   gk, ak), None
+
+
+FAST_PATH_MAX_CORRELATION = 0.05
+
+
+def decimated_noise_correlation(settings: Mpu6050Settings) -> tuple[float, float]:
+    """Correlation coefficient of successive *output* samples of filtered white noise.
+
+    (gyro, accel): ``sum h[n] h[n + D] / sum h[n]^2`` for each sensor's DLPF impulse response
+    at its internal rate and its decimation to the output rate (accel: the output period in
+    accel samples; 0 when accel samples repeat, which the fast path does not model).
+    """
+    out = []
+    for sensor in ("gyro", "accel"):
+        filt = dlpf.dlpf_design(settings.dlpf_cfg, sensor)
+        lag = filt.fs_hz / settings.output_rate_hz
+        if lag < 1.0 - 1e-9:
+            out.append(1.0)  # accel faster than its internal rate: held samples
+            continue
+        n = 8192
+        impulse = np.zeros((n, 3))
+        impulse[0] = 1.0
+        h, _ = dlpf.filter_step(filt, np.zeros(filt.state_shape), impulse)
+        h = h[:, 0]
+        k = int(round(lag))
+        out.append(float(np.dot(h[:-k], h[k:]) / np.dot(h, h)))
+    return out[0], out[1]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mpu6050FastChain:
+    """The statistically equivalent fast path of :class:`Mpu6050Chain`.
+
+    White noise is drawn directly at the output rate with the RMS it has after the DLPF,
+    ``N_d sqrt(ENBW)`` (aliasing of the whole filtered band included), instead of at the
+    internal rate and then filtered and decimated. That is the same Gaussian process when
+    successive output samples of filtered noise are uncorrelated, which is checked: the
+    correlation at the decimation lag must be below ``FAST_PATH_MAX_CORRELATION`` (e.g.
+    DLPF_CFG 0 at 100 Hz: gyro 8 kHz / 80, accel 1 kHz / 10). The motion is sampled at the
+    output instants without the DLPF's delay and attenuation: exact for motion far below the
+    filter's bandwidth (the full chain is exact for any motion). Slow noise terms pass the
+    filter unchanged and are drawn at the output rate in both paths.
+    """
+
+    settings: Mpu6050Settings = field(default_factory=Mpu6050Settings)
+    clock_error_ppm: float = 0.0
+    spec: ChipSpec = MPU6050
+
+    def __post_init__(self) -> None:
+        Mpu6050Chain(settings=self.settings, clock_error_ppm=self.clock_error_ppm, spec=self.spec)
+        rho = decimated_noise_correlation(self.settings)
+        if max(abs(r) for r in rho) > FAST_PATH_MAX_CORRELATION:
+            raise ValueError(
+                f"the fast path needs uncorrelated output noise, but at DLPF_CFG "
+                f"{self.settings.dlpf_cfg} and SMPLRT_DIV {self.settings.smplrt_div} successive "
+                f"samples correlate by {rho[0]:.2f} (gyro) / {rho[1]:.2f} (accel); use the full chain"
+            )
+
+    @property
+    def _full(self) -> Mpu6050Chain:
+        return Mpu6050Chain(settings=self.settings, clock_error_ppm=self.clock_error_ppm, spec=self.spec)
+
+    @property
+    def gyro_rate_hz(self) -> float:
+        return self.settings.output_rate_hz
+
+    @property
+    def accel_ratio(self) -> int:
+        return 1
+
+    @property
+    def decimation(self) -> int:
+        return 1
+
+    @property
+    def clock_scale(self) -> float:
+        return 1.0 + self.clock_error_ppm * 1e-6
+
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
+        full = self._full
+        return (dlpf.noise_bandwidth_hz(full.gyro_filter), dlpf.noise_bandwidth_hz(full.accel_filter))
+
+    def initial_state(self) -> None:
+        return None
+
+    def digitise(
+        self,
+        state: None,
+        gyro_rad_s: Array,
+        accel_m_s2: Array,
+        gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None,
+        temp_degc: Array,
+    ) -> tuple[DigitalOut, None]:
+        full = self._full
+        return adc(self.spec, gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2, temp_degc,
+                   full.gyro_lsb_per_rad_s, full.accel_lsb_per_m_s2), None
