@@ -1,0 +1,101 @@
+"""A drop-in for the ``smbus`` / ``smbus2`` modules, backed by a virtual bus.
+
+Code that does ``import smbus`` or ``from smbus2 import SMBus, i2c_msg`` runs against the
+twin unchanged once a shim is installed::
+
+    dev = Mpu6050Device.from_config(config, seed=1, time_fn=time.monotonic)
+    with install_smbus_shim(VirtualSMBus(1, devices=[dev])):
+        import smbus2                 # the shim module
+        bus = smbus2.SMBus(1)         # a VirtualSMBus on the same wires as the given bus
+
+Nothing happens at import: ``sys.modules`` changes only in :func:`install_smbus_shim` and is
+restored by ``uninstall()`` (or at the end of the ``with`` block). :class:`SMBus` of this
+module opens a bus on the wires of the shim installed last (``RuntimeError`` if none is).
+The bus number given to ``SMBus(n)`` is kept but does not select anything: every number
+reaches the installed bus.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from types import ModuleType, TracebackType
+
+from sim_core.chip.bus import I2C_M_RD, I2C_SMBUS_BLOCK_MAX, VirtualI2C, VirtualSMBus, i2c_msg
+
+__all__ = ["SMBus", "SmbusShim", "i2c_msg", "install_smbus_shim", "smbus_module"]
+
+_active: list[SmbusShim] = []  # shims installed now, last on top (empty until one is installed)
+
+
+def smbus_module(wires: VirtualSMBus | VirtualI2C, name: str = "smbus2") -> ModuleType:
+    """A module object with ``SMBus`` (bound to ``wires``), ``i2c_msg`` and the constants."""
+
+    class BoundSMBus(VirtualSMBus):
+        __doc__ = VirtualSMBus.__doc__
+
+        def __init__(self, bus: int | str | None = None, force: bool = False) -> None:
+            super().__init__(bus, force, share_with=wires)
+
+    BoundSMBus.__name__ = BoundSMBus.__qualname__ = "SMBus"
+    mod = ModuleType(name, f"Virtual {name} (sim_core.chip.smbus shim).")
+    mod.SMBus = BoundSMBus  # type: ignore[attr-defined]
+    mod.i2c_msg = i2c_msg  # type: ignore[attr-defined]
+    mod.I2C_SMBUS_BLOCK_MAX = I2C_SMBUS_BLOCK_MAX  # type: ignore[attr-defined]
+    mod.I2C_M_RD = I2C_M_RD  # type: ignore[attr-defined]
+    return mod
+
+
+class SmbusShim:
+    """Modules ``names`` in ``sys.modules`` standing for ``wires`` until ``uninstall``."""
+
+    def __init__(self, wires: VirtualSMBus | VirtualI2C, names: Sequence[str]) -> None:
+        self.wires = wires
+        self.modules = {n: smbus_module(wires, n) for n in names}
+        self._saved: dict[str, ModuleType | None] = {}
+
+    def install(self) -> SmbusShim:
+        for n, mod in self.modules.items():
+            self._saved[n] = sys.modules.get(n)
+            sys.modules[n] = mod
+        _active.append(self)
+        return self
+
+    def uninstall(self) -> None:
+        """Put back what ``sys.modules`` held (idempotent)."""
+        if self in _active:
+            _active.remove(self)
+        for n, prev in self._saved.items():
+            if sys.modules.get(n) is self.modules[n]:
+                if prev is None:
+                    del sys.modules[n]
+                else:
+                    sys.modules[n] = prev
+        self._saved.clear()
+
+    def __enter__(self) -> SmbusShim:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.uninstall()
+
+
+def install_smbus_shim(
+    wires: VirtualSMBus | VirtualI2C, *, names: Sequence[str] = ("smbus", "smbus2")
+) -> SmbusShim:
+    """Register shim modules for ``wires`` under ``names``; use as a context manager or
+    call ``uninstall()``."""
+    if not names:
+        raise ValueError("names must name at least one module, e.g. ('smbus', 'smbus2')")
+    return SmbusShim(wires, names).install()
+
+
+class SMBus(VirtualSMBus):
+    """``smbus2.SMBus`` on the wires of the shim installed last."""
+
+    def __init__(self, bus: int | str | None = None, force: bool = False) -> None:
+        if not _active:
+            raise RuntimeError("no virtual bus installed: call install_smbus_shim(bus) first")
+        super().__init__(bus, force, share_with=_active[-1].wires)
