@@ -21,9 +21,13 @@ sample due when each starts.
 The world's time is the source's: it moves by one output period per sample taken. While
 the device sleeps the world waits (the source is a supply of consecutive samples), so a
 device that is configured, woken and then only read gives the same counts as
-``simulation.run`` of the same config and seed.
+``simulation.run`` of the same config and seed. The price: a wall-clock-paced device left
+unread for a long time computes every sample of that span at the next transaction (in
+blocks, about a microsecond per sample); the source has no fast-forward.
 
-Choices where the datasheet is silent (``docs/chip.md`` repeats them):
+Transactions and ``advance`` hold a lock, so several threads may share one device.
+
+Choices where the datasheet is silent:
 
 * DEVICE_RESET resets every register at once and reads 1 for ``reset_time_s`` of device
   time; by default 0.1 s (the datasheet's maximum start-up time for register access, [U])
@@ -52,6 +56,7 @@ Choices where the datasheet is silent (``docs/chip.md`` repeats them):
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from enum import IntEnum
 from typing import Protocol
@@ -314,6 +319,7 @@ class Mpu6050Device:
         self._fifo_cap = spec.fifo_bytes
         self._now_s = 0.0
         self.samples_taken = 0
+        self._lock = threading.RLock()
         self._regs = bytearray(REGISTER_FILE_BYTES)
         self._fifo = bytearray()
         self._reset_state()
@@ -443,9 +449,10 @@ class Mpu6050Device:
 
     def sync(self) -> None:
         """Bring the device to its time function's present (transactions do this)."""
-        if self._time_fn is not None:
-            self._now_s = max(self._now_s, self._time_fn() - self._t_origin)
-        self._catch_up()
+        with self._lock:
+            if self._time_fn is not None:
+                self._now_s = max(self._now_s, self._time_fn() - self._t_origin)
+            self._catch_up()
 
     def _manual(self, what: str) -> None:
         if self._time_fn is not None:
@@ -456,8 +463,9 @@ class Mpu6050Device:
         self._manual("advance")
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"seconds must be finite and >= 0, got {seconds!r}")
-        self._now_s += seconds
-        self._catch_up()
+        with self._lock:
+            self._now_s += seconds
+            self._catch_up()
 
     def advance_ticks(self, n: int) -> None:
         """Move device time to the n-th next sample tick (exactly ``n`` new samples). Not
@@ -467,11 +475,12 @@ class Mpu6050Device:
             raise ValueError(f"n must be an integer >= 0, got {n!r}")
         if n == 0:
             return
-        if self._sampling:
-            self._now_s = max(self._now_s, self._anchor_s + (self._ticks_done + n - 1) * self._period_s)
-        else:
-            self._now_s += n / (self.settings.output_rate_hz * self._clock_scale)
-        self._catch_up()
+        with self._lock:
+            if self._sampling:
+                self._now_s = max(self._now_s, self._anchor_s + (self._ticks_done + n - 1) * self._period_s)
+            else:
+                self._now_s += n / (self.settings.output_rate_hz * self._clock_scale)
+            self._catch_up()
 
     # --- samples ---
 
@@ -639,16 +648,17 @@ class Mpu6050Device:
     def i2c_transfer(self, segments: Sequence[Buffer | int]) -> list[bytes]:
         """One transaction: catch up to the present, then run the segments (a buffer is a
         write, an int a read of that many bytes); returns the reads' bytes in order."""
-        self.sync()
-        out: list[bytes] = []
-        for seg in segments:
-            if isinstance(seg, int):
-                if seg < 0:
-                    raise ValueError(f"a read segment must be >= 0 bytes, got {seg}")
-                out.append(self._read_burst(seg))
-            else:
-                self._write_burst(bytes(seg))
-        return out
+        with self._lock:
+            self.sync()
+            out: list[bytes] = []
+            for seg in segments:
+                if isinstance(seg, int):
+                    if seg < 0:
+                        raise ValueError(f"a read segment must be >= 0 bytes, got {seg}")
+                    out.append(self._read_burst(seg))
+                else:
+                    self._write_burst(bytes(seg))
+            return out
 
     def read_registers(self, register: int, n: int) -> bytes:
         """Write the pointer, repeated START, read ``n`` bytes (one transaction)."""
