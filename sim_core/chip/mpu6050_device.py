@@ -298,7 +298,7 @@ class Mpu6050Device:
             raise ValueError(f"address must be 0x68 (AD0 low) or 0x69 (AD0 high), got {address!r}")
         if clock_error_ppm is None:
             # ChipSampleSource keeps the chain's clock error; the ticks must match it.
-            clock_error_ppm = float(getattr(source, "clock_error_ppm", getattr(source, "_clock_ppm", 0.0)))
+            clock_error_ppm = float(getattr(source, "clock_error_ppm", 0.0))
         if not (math.isfinite(clock_error_ppm) and abs(clock_error_ppm) <= MAX_CLOCK_ERROR_PPM):
             raise ValueError(f"clock_error_ppm must be within +/-{MAX_CLOCK_ERROR_PPM:g}, "
                              f"got {clock_error_ppm!r}")

@@ -60,5 +60,10 @@ class ChipSampleSource:
         return block
 
     @property
+    def clock_error_ppm(self) -> float:
+        """The chip clock's frequency error the samples are taken with."""
+        return self._clock_ppm
+
+    @property
     def output_rate_hz(self) -> float:
         return self._settings.output_rate_hz if self._settings else math.nan
