@@ -209,22 +209,13 @@ class RecordedAttitudeLaw:
     _spline: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.times_s, dtype=np.float64)
+        if np.shape(self.q_nb) != (np.size(self.times_s), 4):
+            raise ValueError(f"q_nb must have shape ({np.size(self.times_s)}, 4), got {np.shape(self.q_nb)}")
+        t, _ = _check_series(self.times_s, np.asarray(self.q_nb, dtype=np.float64)[:, 1:], "q_nb", 2)
         q = np.asarray(self.q_nb, dtype=np.float64)
-        if t.ndim != 1 or t.size < 2:
-            raise ValueError(f"times_s must be a 1-D array of at least 2 times, got shape {t.shape}")
-        if q.shape != (t.size, 4):
-            raise ValueError(f"q_nb must have shape ({t.size}, 4), got {q.shape}")
-        if not np.all(np.isfinite(t)):
-            bad = np.flatnonzero(~np.isfinite(t))[:5].tolist()
-            raise ValueError(f"times_s has NaN or infinite values at {bad}")
-        if not np.all(np.isfinite(q)):
-            bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))[:5].tolist()
+        if not np.all(np.isfinite(q[:, 0])):
+            bad = np.flatnonzero(~np.isfinite(q[:, 0]))[:5].tolist()
             raise ValueError(f"q_nb has NaN or infinite values at rows {bad}")
-        if np.any(np.diff(t) <= 0):
-            bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-            raise ValueError(f"times_s must be strictly increasing; times_s[{bad}] = {t[bad]} "
-                             f"follows {t[bad - 1]}")
         norm = np.linalg.norm(q, axis=1)
         if np.any(np.abs(norm - 1.0) > 1e-6):
             bad = int(np.flatnonzero(np.abs(norm - 1.0) > 1e-6)[0])
@@ -295,54 +286,66 @@ class LinearAccelLaw:
         return a
 
 
+def _check_series(times_s: Array, values: Array, name: str, min_n: int) -> tuple[Array, Array]:
+    """Validate a recorded (M,) time base and its (M, 3) values; return them as float arrays."""
+    t = np.asarray(times_s, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if t.ndim != 1 or t.size < min_n:
+        raise ValueError(f"times_s must be a 1-D array of at least {min_n} times, got shape {t.shape}")
+    if v.shape != (t.size, 3):
+        raise ValueError(f"{name} must have shape ({t.size}, 3), got {v.shape}")
+    if not np.all(np.isfinite(t)):
+        bad_t = np.flatnonzero(~np.isfinite(t))[:5].tolist()
+        raise ValueError(f"times_s has NaN or infinite values at {bad_t}")
+    if not np.all(np.isfinite(v)):
+        bad = np.flatnonzero(~np.all(np.isfinite(v), axis=1))[:5].tolist()
+        raise ValueError(f"{name} has NaN or infinite values at rows {bad}")
+    if np.any(np.diff(t) <= 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ValueError(f"times_s must be strictly increasing; times_s[{k}] = {t[k]} follows {t[k - 1]}")
+    return t, v
+
+
+def _spline_inside(spline: CubicSpline, times_s: Array, t_s: Array, order: int) -> Array:
+    """A recorded series' spline (or its derivative) inside its span, zero outside."""
+    inside = (t_s >= times_s[0]) & (t_s <= times_s[-1])
+    return spline(np.clip(t_s, times_s[0], times_s[-1]), order) * inside[:, None]
+
+
 @dataclass(frozen=True, kw_only=True)
 class RecordedPositionLaw:
-    """Recorded positions in N (m), twice differentiated by a cubic spline (C2)."""
+    """Recorded positions in N (m), twice differentiated by a natural cubic spline (C2)."""
 
     times_s: Array
     p_n_m: Array
+    _spline: CubicSpline = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.times_s, dtype=np.float64)
-        p = np.asarray(self.p_n_m, dtype=np.float64)
-        if p.shape != (t.size, 3):
-            raise ValueError(f"p_n_m must have shape ({t.size}, 3), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("p_n_m has NaN or infinite values")
-        if t.size < 4 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
-            raise ValueError("times_s must be at least 4 finite, strictly increasing times")
+        t, p = _check_series(self.times_s, self.p_n_m, "p_n_m", 4)
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "p_n_m", p)
+        object.__setattr__(self, "_spline", CubicSpline(t, p, axis=0, bc_type="natural"))
 
     def accel(self, t_s: Array) -> Array:
-        spline = CubicSpline(self.times_s, self.p_n_m, axis=0, bc_type="natural")
-        inside = (t_s >= self.times_s[0]) & (t_s <= self.times_s[-1])
-        return spline(np.clip(t_s, self.times_s[0], self.times_s[-1]), 2) * inside[:, None]
+        return _spline_inside(self._spline, self.times_s, t_s, 2)
 
 
 @dataclass(frozen=True, kw_only=True)
 class RecordedAccelLaw:
-    """Recorded linear accelerations in N (m/s^2), interpolated by a cubic spline."""
+    """Recorded linear accelerations in N (m/s^2), interpolated by a natural cubic spline."""
 
     times_s: Array
     a_n_m_s2: Array
+    _spline: CubicSpline = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.times_s, dtype=np.float64)
-        a = np.asarray(self.a_n_m_s2, dtype=np.float64)
-        if a.shape != (t.size, 3):
-            raise ValueError(f"a_n_m_s2 must have shape ({t.size}, 3), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("a_n_m_s2 has NaN or infinite values")
-        if t.size < 2 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
-            raise ValueError("times_s must be at least 2 finite, strictly increasing times")
+        t, a = _check_series(self.times_s, self.a_n_m_s2, "a_n_m_s2", 2)
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "a_n_m_s2", a)
+        object.__setattr__(self, "_spline", CubicSpline(t, a, axis=0, bc_type="natural"))
 
     def accel(self, t_s: Array) -> Array:
-        spline = CubicSpline(self.times_s, self.a_n_m_s2, axis=0, bc_type="natural")
-        inside = (t_s >= self.times_s[0]) & (t_s <= self.times_s[-1])
-        return spline(np.clip(t_s, self.times_s[0], self.times_s[-1])) * inside[:, None]
+        return _spline_inside(self._spline, self.times_s, t_s, 0)
 
 
 LinearLaw = LinearAccelLaw | RecordedPositionLaw | RecordedAccelLaw

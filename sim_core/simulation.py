@@ -110,8 +110,42 @@ class Sampler(Protocol):
         ...
 
 
+class DirectSampling:
+    """Shared parts of samplers that compute at their output rate (no internal rate, no
+    decimation): subclasses give ``gyro_rate_hz`` and ``digitise``, and may have a
+    ``clock_error_ppm`` field."""
+
+    @property
+    def accel_ratio(self) -> int:
+        return 1
+
+    @property
+    def decimation(self) -> int:
+        return 1
+
+    @property
+    def clock_scale(self) -> float:
+        return 1.0 + float(getattr(self, "clock_error_ppm", 0.0)) * 1e-6
+
+    @property
+    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
+        return (None, None)
+
+    def initial_state(self) -> None:
+        return None
+
+
+def add_output_noise(
+    gyro_rad_s: Array, accel_m_s2: Array, gyro_add_rad_s: Array | None, accel_add_m_s2: Array | None
+) -> tuple[Array, Array]:
+    """Signals plus the recorded noise added at the output rate (when there is one)."""
+    g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
+    a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+    return g, a
+
+
 @dataclass(frozen=True, kw_only=True)
-class IdealSampling:
+class IdealSampling(DirectSampling):
     """No chip: the analog signal is sampled at ``fs_hz``, noise white up to fs/2."""
 
     fs_hz: float
@@ -124,25 +158,6 @@ class IdealSampling:
     def gyro_rate_hz(self) -> float:
         return self.fs_hz
 
-    @property
-    def accel_ratio(self) -> int:
-        return 1
-
-    @property
-    def decimation(self) -> int:
-        return 1
-
-    @property
-    def clock_scale(self) -> float:
-        return 1.0
-
-    @property
-    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
-        return (None, None)
-
-    def initial_state(self) -> None:
-        return None
-
     def digitise(
         self,
         state: None,
@@ -152,8 +167,7 @@ class IdealSampling:
         accel_add_m_s2: Array | None,
         temp_degc: Array,
     ) -> tuple[DigitalOut, None]:
-        g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
-        a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+        g, a = add_output_noise(gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2)
         return DigitalOut(gyro_rad_s=g, accel_m_s2=a), None
 
 

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from sim_core.chip import dlpf
 from sim_core.chip.spec import MPU6050, ChipSpec
-from sim_core.simulation import DigitalOut
+from sim_core.simulation import DigitalOut, DirectSampling, add_output_noise
 
 Array = NDArray[np.float64]
 DEG = math.pi / 180.0
@@ -74,8 +74,7 @@ def adc(
     accel_lsb_per_m_s2: float,
 ) -> DigitalOut:
     """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts."""
-    g = gyro_rad_s if gyro_add_rad_s is None else gyro_rad_s + gyro_add_rad_s
-    a = accel_m_s2 if accel_add_m_s2 is None else accel_m_s2 + accel_add_m_s2
+    g, a = add_output_noise(gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2)
     gc, ac = quantise(g * gyro_lsb_per_rad_s), quantise(a * accel_lsb_per_m_s2)
     tc = quantise(spec.temp_counts(temp_degc))
     return DigitalOut(gyro_rad_s=gc / gyro_lsb_per_rad_s, accel_m_s2=ac / accel_lsb_per_m_s2,
@@ -170,7 +169,7 @@ class Mpu6050Chain:
 
 
 @dataclass(frozen=True, kw_only=True)
-class OdrChain:
+class OdrChain(DirectSampling):
     """Another chip: ideal sampling at its output data rate, then its own ADC scaling.
 
     Its internal filters are not emulated (documented in ``docs/chip.md``); the range codes
@@ -194,25 +193,6 @@ class OdrChain:
     @property
     def gyro_rate_hz(self) -> float:
         return self.odr_hz
-
-    @property
-    def accel_ratio(self) -> int:
-        return 1
-
-    @property
-    def decimation(self) -> int:
-        return 1
-
-    @property
-    def clock_scale(self) -> float:
-        return 1.0 + self.clock_error_ppm * 1e-6
-
-    @property
-    def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
-        return (None, None)
-
-    def initial_state(self) -> None:
-        return None
 
     def digitise(
         self,
@@ -257,7 +237,7 @@ def decimated_noise_correlation(settings: Mpu6050Settings) -> tuple[float, float
 
 
 @dataclass(frozen=True, kw_only=True)
-class Mpu6050FastChain:
+class Mpu6050FastChain(DirectSampling):
     """The statistically equivalent fast path of :class:`Mpu6050Chain`.
 
     White noise is drawn directly at the output rate with the RMS it has after the DLPF,
@@ -294,24 +274,9 @@ class Mpu6050FastChain:
         return self.settings.output_rate_hz
 
     @property
-    def accel_ratio(self) -> int:
-        return 1
-
-    @property
-    def decimation(self) -> int:
-        return 1
-
-    @property
-    def clock_scale(self) -> float:
-        return 1.0 + self.clock_error_ppm * 1e-6
-
-    @property
     def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
         full = self._full
         return (dlpf.noise_bandwidth_hz(full.gyro_filter), dlpf.noise_bandwidth_hz(full.accel_filter))
-
-    def initial_state(self) -> None:
-        return None
 
     def digitise(
         self,
