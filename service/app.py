@@ -1,0 +1,137 @@
+"""The application factory. ``create_app(settings)``; with no settings, they are read from
+the environment (``IMUTWIN_*``) here, at call time. Nothing is built at import."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.cors import CORSMiddleware
+
+from service.metrics import MetricsMiddleware
+from service.problems import PROBLEM_JSON, FieldError, ProblemError
+from service.routes import health, presets, scenarios, simulations
+from service.schemas.responses import ProblemResponse, SimulationJsonResponse
+from service.schemas.scenario import Scenario
+from service.settings import Settings, unknown_env_settings
+from service.state import ServiceState
+from sim_core import MODEL_VERSION
+
+log = logging.getLogger("imutwin")
+
+DESCRIPTION = """\
+A virtual twin of the MPU-6050 IMU. POST a scenario document (JSON, version 1) and get the
+samples back as columnar JSON, CSV, NDJSON or NPY. Errors are RFC 9457 problem details
+(application/problem+json) naming each bad field by JSON pointer. See docs/api.md.
+"""
+
+EXPOSED_HEADERS = ["X-Imutwin-Seed", "X-Imutwin-Model-Version", "X-Imutwin-Samples",
+                   "X-Imutwin-Output-Rate-Hz", "Content-Disposition"]
+
+
+def _problem(exc: ProblemError, request: Request) -> JSONResponse:
+    return JSONResponse(exc.body(instance=request.url.path), status_code=exc.status,
+                        media_type=PROBLEM_JSON, headers=exc.headers or None)
+
+
+async def _on_problem(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ProblemError)
+    return _problem(exc, request)
+
+
+async def _on_request_validation(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = []
+    for err in exc.errors():
+        loc = [str(x) for x in err.get("loc", ())]
+        where = loc[0] if loc else ""
+        name = ".".join(loc[1:])
+        msg = str(err.get("msg", "invalid"))
+        if where == "body":  # pragma: no cover - bodies are parsed by the service itself
+            errors.append(FieldError(detail=msg, pointer="/" + "/".join(loc[1:]), code=str(err.get("type"))))
+        else:
+            errors.append(FieldError(detail=msg, parameter=name, code=str(err.get("type"))))
+    first = errors[0] if errors else FieldError(detail="invalid request")
+    where = first.parameter or first.pointer or ""
+    return _problem(ProblemError(422, "invalid-parameter", f"{where}: {first.detail}", errors), request)
+
+
+async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    kind = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code, "http-error")
+    detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
+    if exc.status_code == 404 and detail == "Not Found":
+        detail = f"no resource at {request.url.path}"
+    return _problem(ProblemError(exc.status_code, kind, detail, headers=dict(exc.headers or {})), request)
+
+
+async def _on_internal(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("internal error on %s %s", request.method, request.url.path, exc_info=exc)
+    return _problem(ProblemError(500, "internal", "an internal error occurred; it has been logged"), request)
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's document plus the schemas the routes reference by hand: the scenario
+    document (the request body is parsed by the service, not by FastAPI), the problem
+    details and the JSON batch layout."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    comps = schema.setdefault("components", {}).setdefault("schemas", {})
+    for model in (Scenario, ProblemResponse, SimulationJsonResponse):
+        js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in js.pop("$defs", {}).items():
+            if name in comps and comps[name] != sub:  # pragma: no cover - guarded by a test
+                raise RuntimeError(f"OpenAPI schema name clash: {name}")
+            comps[name] = sub
+        comps[model.__name__] = js
+    schema["components"]["schemas"] = dict(sorted(comps.items()))
+    app.openapi_schema = schema
+    return schema
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The imutwin service. ``settings`` default: read from the environment now."""
+    if settings is None:
+        settings = Settings()
+        for name in unknown_env_settings():
+            log.warning("ignoring %s: not a setting (known: %s)", name,
+                        ", ".join("IMUTWIN_" + k.upper() for k in Settings.model_fields))
+    log.setLevel(logging.DEBUG if settings.log_level == "trace" else settings.log_level.upper())
+    state = ServiceState(settings=settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        state.ready = True
+        log.info("imutwin ready (model %s)", MODEL_VERSION)
+        try:
+            yield
+        finally:
+            state.ready = False
+
+    app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan)
+    app.state.imutwin = state
+    for r in (simulations.router, scenarios.router, presets.router, health.router):
+        app.include_router(r)
+    app.add_exception_handler(ProblemError, _on_problem)
+    app.add_exception_handler(RequestValidationError, _on_request_validation)
+    app.add_exception_handler(StarletteHTTPException, _on_http_error)
+    app.add_exception_handler(Exception, _on_internal)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+                           allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
+    app.add_middleware(MetricsMiddleware, metrics=state.metrics)
+
+    def openapi() -> dict[str, Any]:
+        return _openapi(app)
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

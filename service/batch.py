@@ -1,0 +1,98 @@
+"""A batch ready to stream: scenario -> simulation -> encoded chunks (REST and CLI share it).
+
+Everything here is synchronous CPU work: the REST route calls :func:`prepare_batch` in a
+worker thread, and Starlette pulls the chunk iterator in worker threads too, so the event
+loop only moves bytes.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from service.convert import ConvertedScenario, parse_scenario, scenario_to_config, start_simulation
+from service.formats import MEDIA_TYPES, Encoder, Format, encoder_for
+from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
+from service.schemas.scenario import SCENARIO_VERSION, Scenario
+from sim_core import MODEL_VERSION
+
+
+@dataclass
+class Batch:
+    chunks: Iterator[bytes]
+    encoder: Encoder
+    converted: ConvertedScenario
+    n_samples: int
+
+    @property
+    def media_type(self) -> str:
+        return self.encoder.media_type
+
+    def headers(self, fmt: Format) -> dict[str, str]:
+        cfg = self.converted.config
+        h = {
+            "X-Imutwin-Seed": str(self.converted.seed),
+            "X-Imutwin-Model-Version": MODEL_VERSION,
+            "X-Imutwin-Samples": str(self.n_samples),
+            "X-Imutwin-Output-Rate-Hz": repr(float(cfg.output_rate_hz)),
+            "Vary": "Accept",
+        }
+        if fmt != "json":
+            h["Content-Disposition"] = f'attachment; filename="imutwin-{self.converted.seed}.{fmt}"'
+        return h
+
+
+def convert(doc: Scenario) -> ConvertedScenario:
+    try:
+        return scenario_to_config(doc)
+    except ScenarioError as exc:
+        raise scenario_problem(exc) from None
+
+
+def batch_meta(conv: ConvertedScenario) -> dict[str, Any]:
+    """The metadata every JSON batch starts with."""
+    return {"model_version": MODEL_VERSION, "scenario_version": SCENARIO_VERSION, "seed": conv.seed,
+            "n_samples": conv.config.n_samples, "output_rate_hz": float(conv.config.output_rate_hz),
+            "columns_order": conv.output.names}
+
+
+def prepare_batch(
+    doc: Scenario,
+    fmt: Format,
+    *,
+    max_samples: int | None,
+    on_samples: Callable[[int], None] | None = None,
+) -> Batch:
+    """Convert, check the sample limit, start the simulation and compute its first block
+    (so that a scenario the core refuses is a 422 before any byte of the batch is sent)."""
+    conv = convert(doc)
+    n = conv.config.n_samples
+    if max_samples is not None and n > max_samples:
+        raise ProblemError(
+            413, "batch-too-large",
+            f"the scenario gives {n} samples; a batch holds at most {max_samples} "
+            "(shorten duration_s, lower the output rate, or stream it)",
+            [FieldError(detail=f"{n} samples > {max_samples}", pointer="/duration_s",
+                        code="too_many_samples")],
+            extra={"n_samples": n, "max_samples_per_batch": max_samples})
+    try:
+        sim = start_simulation(conv)
+        first = sim.read_block()
+    except ScenarioError as exc:
+        raise scenario_problem(exc) from None
+    except ValueError as exc:
+        raise scenario_problem(ScenarioError("", str(exc))) from None
+    blocks = itertools.chain([] if first is None else [first], sim.blocks())
+    enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
+    return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n)
+
+
+def parse_and_prepare(
+    body: bytes, fmt: Format, *, max_samples: int | None, on_samples: Callable[[int], None] | None = None
+) -> Batch:
+    return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, on_samples=on_samples)
+
+
+__all__ = ["MEDIA_TYPES", "Batch", "batch_meta", "convert", "parse_and_prepare", "prepare_batch"]

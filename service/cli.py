@@ -1,0 +1,228 @@
+"""``imutwin``: serve the API, simulate offline, list presets, print the OpenAPI document.
+
+    imutwin serve [--host H] [--port P] [--log-level L]
+    imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
+    imutwin validate SCENARIO
+    imutwin presets [--json]
+    imutwin openapi [-o FILE]
+
+Exit codes: 0 done, 1 runtime failure, 2 bad usage, bad settings or a bad scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import IO
+
+from pydantic import ValidationError
+
+from service.formats import FORMATS, Format, format_from_filename
+from service.problems import ProblemError
+
+_ENV_FLAGS = {"host": "IMUTWIN_HOST", "port": "IMUTWIN_PORT", "log_level": "IMUTWIN_LOG_LEVEL"}
+
+
+def _print_problem(exc: ProblemError, where: str) -> None:
+    print(f"imutwin: {where}: {exc.detail}", file=sys.stderr)
+    for e in exc.errors[1:]:
+        print(f"  {e.pointer or e.parameter or '/'}: {e.detail}", file=sys.stderr)
+
+
+def _settings_error(exc: ValidationError) -> int:
+    print("imutwin: bad setting(s):", file=sys.stderr)
+    for err in exc.errors(include_url=False):
+        name = "IMUTWIN_" + ".".join(str(x) for x in err["loc"]).upper()
+        print(f"  {name}: {err['msg']} (got {err.get('input')!r})", file=sys.stderr)
+    return 2
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from service.settings import Settings
+
+    for attr, env in _ENV_FLAGS.items():  # flags win over the environment; the factory reads env
+        value = getattr(args, attr)
+        if value is not None:
+            os.environ[env] = str(value)
+    try:
+        settings = Settings()  # fail loudly here, before uvicorn starts
+    except ValidationError as exc:
+        return _settings_error(exc)
+    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                log_level=settings.log_level, proxy_headers=False, server_header=False)
+    return 0
+
+
+class Progress:
+    """A one-line progress bar on stderr (only ``enabled`` ones draw)."""
+
+    def __init__(self, total: int, stream: IO[str], enabled: bool) -> None:
+        self.total, self.stream, self.enabled = max(1, total), stream, enabled
+        self.done = 0
+        self._last = 0.0
+        self._t0 = time.monotonic()
+
+    def update(self, n: int) -> None:
+        self.done += n
+        now = time.monotonic()
+        if self.enabled and (now - self._last >= 0.2 or self.done >= self.total):
+            self._last = now
+            frac = min(1.0, self.done / self.total)
+            bar = "#" * int(30 * frac)
+            rate = self.done / max(now - self._t0, 1e-9)
+            self.stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}% {self.done}/{self.total} samples "
+                              f"({rate / 1e3:.0f} k/s)")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _read_scenario(path: str) -> bytes:
+    return sys.stdin.buffer.read() if path == "-" else Path(path).read_bytes()
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from service.batch import prepare_batch
+    from service.convert import parse_scenario
+
+    fmt: Format | None = args.format or format_from_filename(args.output)
+    if fmt is None:
+        print(f"imutwin: cannot tell the format of {args.output!r}; use --format ({', '.join(FORMATS)}) "
+              "or a .json/.csv/.ndjson/.npy name", file=sys.stderr)
+        return 2
+    try:
+        doc = parse_scenario(_read_scenario(args.scenario))
+        if args.seed is not None:
+            doc = doc.model_copy(update={"seed": args.seed})
+        progress = Progress(1, sys.stderr, enabled=False)  # sized once the sample count is known
+        batch = prepare_batch(doc, fmt, max_samples=None, on_samples=progress.update)
+        progress.total = max(1, batch.n_samples)
+        long_run = batch.n_samples >= 200_000
+        progress.enabled = args.progress if args.progress is not None else (long_run and sys.stderr.isatty())
+    except ProblemError as exc:
+        _print_problem(exc, args.scenario)
+        return 2
+    except OSError as exc:
+        print(f"imutwin: {exc}", file=sys.stderr)
+        return 2
+    out_path = Path(args.output)
+    tmp = out_path.with_name(out_path.name + ".part")
+    try:
+        with tmp.open("wb") as f:
+            for chunk in batch.chunks:
+                f.write(chunk)
+        tmp.replace(out_path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        progress.close()
+    if not args.quiet:
+        print(f"imutwin: wrote {batch.n_samples} samples ({fmt}) to {out_path}", file=sys.stderr)
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from service.routes.scenarios import validate_body
+    from service.settings import Settings
+
+    try:
+        settings = Settings()
+    except ValidationError as exc:
+        return _settings_error(exc)
+    try:
+        result = validate_body(_read_scenario(args.scenario), settings.max_samples_per_batch)
+    except ProblemError as exc:
+        _print_problem(exc, args.scenario)
+        return 2
+    except OSError as exc:
+        print(f"imutwin: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(result.model_dump(mode="json")["facts"], indent=2))
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    from sim_core.presets import load_preset, preset_names
+
+    presets = [load_preset(n) for n in preset_names()]
+    if args.json:
+        print(json.dumps([p.as_dict() for p in presets], indent=2))
+    else:
+        width = max(len(p.name) for p in presets)
+        for p in presets:
+            print(f"{p.name:<{width}}  {p.chip:<8}  {p.title}")
+    return 0
+
+
+def openapi_text() -> str:
+    """The OpenAPI document as committed in openapi/openapi.json."""
+    from service.app import create_app
+    from service.settings import Settings
+
+    return json.dumps(create_app(Settings()).openapi(), indent=2, sort_keys=False, ensure_ascii=False) + "\n"
+
+
+def cmd_openapi(args: argparse.Namespace) -> int:
+    text = openapi_text()
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="imutwin", description="A virtual twin of the MPU-6050 IMU.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="run the HTTP API (uvicorn; settings from IMUTWIN_* variables)")
+    s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
+    s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
+    s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    s.set_defaults(func=cmd_serve)
+
+    m = sub.add_parser("simulate", help="run a scenario offline and write the batch to a file")
+    m.add_argument("scenario", help="scenario JSON file ('-' for stdin)")
+    m.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
+    m.add_argument("--format", choices=FORMATS, help="json, csv, ndjson or npy (default: from the extension)")
+    m.add_argument("--seed", type=int, help="override the scenario's seed")
+    g = m.add_mutually_exclusive_group()
+    g.add_argument("--progress", dest="progress", action="store_true", default=None,
+                   help="always draw the progress bar on stderr")
+    g.add_argument("--no-progress", dest="progress", action="store_false", help="never draw it")
+    m.add_argument("-q", "--quiet", action="store_true", help="no summary line")
+    m.set_defaults(func=cmd_simulate)
+
+    v = sub.add_parser("validate", help="check a scenario and print its derived facts")
+    v.add_argument("scenario", help="scenario JSON file ('-' for stdin)")
+    v.set_defaults(func=cmd_validate)
+
+    r = sub.add_parser("presets", help="list the sensor presets")
+    r.add_argument("--json", action="store_true", help="everything, with provenance, as JSON")
+    r.set_defaults(func=cmd_presets)
+
+    o = sub.add_parser("openapi", help="print (or write) the OpenAPI document")
+    o.add_argument("-o", "--output", help="write to this file instead of stdout")
+    o.set_defaults(func=cmd_openapi)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    return func(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

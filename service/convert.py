@@ -1,0 +1,365 @@
+"""Scenario document -> sim_core configs, independent of HTTP (REST, WebSocket and CLI use it).
+
+:func:`parse_scenario` turns raw JSON bytes into a validated :class:`Scenario` (or a
+:class:`~service.problems.ProblemError` naming the bad fields by JSON pointer);
+:func:`scenario_to_config` turns that into ``(SimulationConfig, seed, OutputSpec)``. Edge
+units become SI here and only here (with the factors of ``sim_core.edge``); every
+``ValueError`` sim_core raises while building a config becomes a
+:class:`~service.problems.ScenarioError` pointing at the part of the document it came from.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, NamedTuple
+
+import numpy as np
+from pydantic import ValidationError
+
+from service.formats import OutputSpec, output_spec
+from service.problems import FieldError, ProblemError, ScenarioError, validation_problem
+from service.schemas import scenario as doc_models
+from service.schemas.scenario import Scenario
+from sim_core import motion as core_motion
+from sim_core import profiles as core_profiles
+from sim_core import temperature as core_temp
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
+from sim_core.chip.spec import MPU6050
+from sim_core.edge import ACCEL_FIELDS, DEG, GYRO_FIELDS
+from sim_core.environment import STANDARD_GRAVITY_M_S2, Environment
+from sim_core.ideal import Mounting
+from sim_core.noise import NoiseRecording
+from sim_core.presets import load_preset
+from sim_core.recordings import packaged_recording, to_noise_recording
+from sim_core.simulation import IdealSampling, Sampler, Simulation, SimulationConfig
+
+
+class ConvertedScenario(NamedTuple):
+    """What a scenario becomes in core terms: unpack as ``config, seed, output``."""
+
+    config: SimulationConfig
+    seed: int
+    output: OutputSpec
+
+
+# --------------------------------------------------------------------------- parsing
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate member {k!r} in an object")
+        out[k] = v
+    return out
+
+
+def parse_json(body: bytes | str) -> Any:
+    """Parse a request body; malformed JSON (or a repeated member) is a 400 problem.
+
+    NaN and Infinity tokens are let through here so that validation can reject them with
+    the pointer of the field they were sent for.
+    """
+    try:
+        return json.loads(body, object_pairs_hook=_no_duplicates)
+    except json.JSONDecodeError as exc:
+        raise ProblemError(400, "malformed-json",
+                           f"line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except UnicodeDecodeError as exc:
+        raise ProblemError(400, "malformed-json", f"the body is not UTF-8: {exc.reason}") from None
+    except (ValueError, RecursionError) as exc:
+        raise ProblemError(400, "malformed-json", str(exc)) from None
+
+
+def parse_scenario(body: bytes | str) -> Scenario:
+    """Raw JSON to a validated scenario document, or a ProblemError (400/422)."""
+    document = parse_json(body)
+    if not isinstance(document, dict):
+        raise ProblemError(422, "invalid-scenario", "the scenario must be a JSON object",
+                           [FieldError(detail="the scenario must be a JSON object", pointer="",
+                                       code="model_type")])
+    try:
+        return Scenario.model_validate_json(body)
+    except ValidationError as exc:
+        raise validation_problem(exc, document) from None
+
+
+# ---------------------------------------------------------------------- conversion
+
+_CORE_INDEX = re.compile(r"^(segments|vibration)\[(\d+)\]")
+_FIELD = re.compile(r"^(\w+)")
+_ROW = re.compile(r"\brows? \[?(\d+)")
+
+
+@contextmanager
+def at(pointer: str, refine: bool = False, fields: tuple[str, ...] = ()) -> Iterator[None]:
+    """Turn a ValueError (or KeyError) from sim_core into a ScenarioError at ``pointer``.
+
+    With ``refine``, a core message starting ``segments[i]`` points at that segment, and
+    one naming a row ``i`` at that row. A message starting with one of ``fields`` (the
+    document's names for the core's arguments) points at that member (and its index).
+    """
+    try:
+        yield
+    except ScenarioError:
+        raise
+    except (ValueError, KeyError) as exc:
+        msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+        ptr = pointer
+        f = _FIELD.match(msg)
+        m = _CORE_INDEX.match(msg)
+        if f and f.group(1) in fields:
+            ptr = f"{pointer}/{f.group(1)}"
+            r = _ROW.search(msg)
+            idx = re.search(re.escape(f.group(1)) + r"\[(\d+)\]", msg)
+            if idx:
+                ptr += f"/{idx.group(1)}"
+            elif r:
+                ptr += f"/{r.group(1)}"
+        elif refine and m:
+            ptr = f"{pointer}/{m.group(1)}/{m.group(2)}"
+        elif refine and (r := _ROW.search(msg)):
+            ptr = f"{pointer}/{r.group(1)}"
+        raise ScenarioError(ptr, msg) from None
+
+
+def _euler_rad(e: doc_models.EulerDeg) -> tuple[float, float, float]:
+    return (e.heading_deg * DEG, e.pitch_deg * DEG, e.roll_deg * DEG)
+
+
+def _angle_profile(p: doc_models.AngleProfile, where: str) -> core_profiles.Profile:
+    segs: list[core_profiles.Segment] = []
+    for s in p.segments:
+        if isinstance(s, doc_models.Hold):
+            segs.append(core_profiles.Hold(duration_s=s.duration_s))
+        elif isinstance(s, doc_models.AngleConstantRate):
+            segs.append(core_profiles.ConstantSlope(slope=s.rate_dps * DEG, duration_s=s.duration_s))
+        elif isinstance(s, doc_models.AngleRampTo):
+            segs.append(core_profiles.RampTo(target=s.target_deg * DEG, slope_limit=s.rate_limit_dps * DEG,
+                                             duration_s=s.duration_s))
+        else:
+            segs.append(core_profiles.Sinusoid(
+                amplitude=s.amplitude_deg * DEG, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
+                phase_rad=s.phase_deg * DEG, offset=s.offset_deg * DEG))
+    with at(where, refine=True):
+        return core_profiles.Profile(initial=p.initial_deg * DEG, segments=tuple(segs))
+
+
+def _rate_profile(p: doc_models.RateProfile, where: str) -> core_profiles.Profile:
+    segs: list[core_profiles.Segment] = []
+    for s in p.segments:
+        if isinstance(s, doc_models.Hold):
+            segs.append(core_profiles.Hold(duration_s=s.duration_s))
+        elif isinstance(s, doc_models.RateConstantAccel):
+            segs.append(core_profiles.ConstantSlope(slope=s.accel_dps2 * DEG, duration_s=s.duration_s))
+        elif isinstance(s, doc_models.RateRampTo):
+            segs.append(core_profiles.RampTo(target=s.target_dps * DEG, slope_limit=s.accel_limit_dps2 * DEG,
+                                             duration_s=s.duration_s))
+        else:
+            segs.append(core_profiles.Sinusoid(
+                amplitude=s.amplitude_dps * DEG, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
+                phase_rad=s.phase_deg * DEG, offset=s.offset_dps * DEG))
+    with at(where, refine=True):
+        return core_profiles.Profile(initial=p.initial_dps * DEG, segments=tuple(segs))
+
+
+def _accel_profile(p: doc_models.AccelProfile, where: str) -> core_profiles.Profile:
+    segs: list[core_profiles.Segment] = []
+    for s in p.segments:
+        if isinstance(s, doc_models.Hold):
+            segs.append(core_profiles.Hold(duration_s=s.duration_s))
+        elif isinstance(s, doc_models.AccelConstantJerk):
+            segs.append(core_profiles.ConstantSlope(slope=s.jerk_m_s3, duration_s=s.duration_s))
+        elif isinstance(s, doc_models.AccelRampTo):
+            segs.append(core_profiles.RampTo(target=s.target_m_s2, slope_limit=s.jerk_limit_m_s3,
+                                             duration_s=s.duration_s))
+        else:
+            segs.append(core_profiles.Sinusoid(
+                amplitude=s.amplitude_m_s2, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
+                phase_rad=s.phase_deg * DEG, offset=s.offset_m_s2))
+    with at(where, refine=True):
+        return core_profiles.Profile(initial=p.initial_m_s2, segments=tuple(segs))
+
+
+def _same_length(times: list[float], rows: list[Any] | None, where: str, name: str) -> None:
+    if rows is not None and len(rows) != len(times):
+        raise ScenarioError(f"{where}/{name}", f"{name} has {len(rows)} rows but times_s has {len(times)}")
+
+
+def _attitude_law(a: doc_models.Attitude, where: str) -> Any:
+    if isinstance(a, doc_models.StaticAttitude):
+        h, p, r = _euler_rad(a.attitude)
+        return core_motion.EulerProfileLaw(heading=core_profiles.Profile(initial=h),
+                                           pitch=core_profiles.Profile(initial=p),
+                                           roll=core_profiles.Profile(initial=r))
+    if isinstance(a, doc_models.ConstantRates):
+        with at(where):
+            return core_motion.constant_rates_law(
+                initial_euler_rad=_euler_rad(a.initial),
+                euler_rates_rad_s=(a.heading_rate_dps * DEG, a.pitch_rate_dps * DEG, a.roll_rate_dps * DEG))
+    if isinstance(a, doc_models.EulerProfileAttitude):
+        return core_motion.EulerProfileLaw(heading=_angle_profile(a.heading, f"{where}/heading"),
+                                           pitch=_angle_profile(a.pitch, f"{where}/pitch"),
+                                           roll=_angle_profile(a.roll, f"{where}/roll"))
+    if isinstance(a, doc_models.BodyRatesAttitude):
+        with at(where):
+            return core_motion.BodyRateLaw(rate_x=_rate_profile(a.rate_x, f"{where}/rate_x"),
+                                           rate_y=_rate_profile(a.rate_y, f"{where}/rate_y"),
+                                           rate_z=_rate_profile(a.rate_z, f"{where}/rate_z"),
+                                           initial_euler_rad=_euler_rad(a.initial))
+    t = np.asarray(a.times_s, dtype=np.float64)
+    for name in ("q_nb", "euler_deg", "p_n_m", "a_n_m_s2"):
+        _same_length(a.times_s, getattr(a, name), where, name)
+    if a.q_nb is not None:
+        with at(where, fields=("times_s", "q_nb")):
+            return core_motion.RecordedAttitudeLaw(times_s=t, q_nb=np.asarray(a.q_nb, dtype=np.float64))
+    with at(where, fields=("times_s",)):
+        return core_motion.RecordedAttitudeLaw.from_euler(t, np.asarray(a.euler_deg, dtype=np.float64) * DEG)
+
+
+def _linear_law(lin: doc_models.Linear | None, att: doc_models.Attitude, where: str) -> Any:
+    if isinstance(att, doc_models.RecordedAttitude):
+        t = np.asarray(att.times_s, dtype=np.float64)
+        if att.p_n_m is not None:
+            with at(f"{where}/attitude", fields=("times_s", "p_n_m")):
+                return core_motion.RecordedPositionLaw(times_s=t, p_n_m=np.asarray(att.p_n_m))
+        if att.a_n_m_s2 is not None:
+            with at(f"{where}/attitude", fields=("times_s", "a_n_m_s2")):
+                return core_motion.RecordedAccelLaw(times_s=t, a_n_m_s2=np.asarray(att.a_n_m_s2))
+    w = f"{where}/linear"
+    if lin is None:
+        return None
+    if isinstance(lin, doc_models.AccelProfileLinear):
+        axes = {"x": 0, "y": 1, "z": 2}
+        vib = tuple((axes[v.axis], v.amplitude_m_s2, v.frequency_hz, v.phase_deg * DEG)
+                    for v in lin.vibration)
+        with at(w, refine=True):
+            return core_motion.LinearAccelLaw(accel_x=_accel_profile(lin.x, f"{w}/x"),
+                                              accel_y=_accel_profile(lin.y, f"{w}/y"),
+                                              accel_z=_accel_profile(lin.z, f"{w}/z"), vibration=vib)
+    if isinstance(lin, doc_models.RecordedPositionLinear):
+        _same_length(lin.times_s, lin.p_n_m, w, "p_n_m")
+        with at(w, fields=("times_s", "p_n_m")):
+            return core_motion.RecordedPositionLaw(times_s=np.asarray(lin.times_s),
+                                                   p_n_m=np.asarray(lin.p_n_m))
+    _same_length(lin.times_s, lin.a_n_m_s2, w, "a_n_m_s2")
+    with at(w, fields=("times_s", "a_n_m_s2")):
+        return core_motion.RecordedAccelLaw(times_s=np.asarray(lin.times_s),
+                                            a_n_m_s2=np.asarray(lin.a_n_m_s2))
+
+
+def _temperature(t: doc_models.Temperature) -> core_temp.TemperatureProfile:
+    with at("/temperature", fields=("temp_degc", "start_degc", "end_degc", "ambient_degc", "tau_s", "times_s",
+                                    "temps_degc")):
+        if isinstance(t, doc_models.ConstantTemp):
+            return core_temp.ConstantTemperature(temp_degc=t.temp_degc)
+        if isinstance(t, doc_models.LinearRampTemp):
+            return core_temp.LinearRampTemperature(start_degc=t.start_degc, rate_degc_s=t.rate_degc_per_s,
+                                                   end_degc=t.end_degc)
+        if isinstance(t, doc_models.WarmupTemp):
+            return core_temp.WarmupTemperature(ambient_degc=t.ambient_degc, rise_degc=t.rise_degc,
+                                               tau_s=t.tau_s)
+        if len(t.times_s) != len(t.temps_degc):
+            raise ScenarioError("/temperature/temps_degc",
+                                f"temps_degc has {len(t.temps_degc)} values but times_s has {len(t.times_s)}")
+        return core_temp.TableTemperature(times_s=tuple(t.times_s), temps_degc=tuple(t.temps_degc))
+
+
+def _environment(e: doc_models.Environment) -> Environment:
+    with at("/environment", fields=("gravity_m_s2", "height_m")):
+        return Environment(
+            gravity_model=e.gravity_model,
+            gravity_m_s2=STANDARD_GRAVITY_M_S2 if e.gravity_m_s2 is None else e.gravity_m_s2,
+            latitude_rad=e.latitude_deg * DEG, height_m=e.height_m, earth_rotation=e.earth_rotation)
+
+
+def _recording(n: doc_models.Noise) -> NoiseRecording | None:
+    if isinstance(n, doc_models.PackagedRecording):
+        with at("/noise/name"):
+            return packaged_recording(n.name)
+    if isinstance(n, doc_models.InlineRecording):
+        gyro_lsb = MPU6050.gyro_lsb({250: 0, 500: 1, 1000: 2, 2000: 3}[n.gyro_range_dps])
+        accel_lsb = MPU6050.accel_lsb({2: 0, 4: 1, 8: 2, 16: 3}[n.accel_range_g])
+        with at("/noise/rows", refine=True):
+            return to_noise_recording(np.asarray(n.rows, dtype=np.float64), fs_hz=n.rate_hz, units=n.units,
+                                      gyro_lsb_per_dps=gyro_lsb, accel_lsb_per_g=accel_lsb,
+                                      source="inline recording")
+    return None
+
+
+def _noise_free(table: dict[str, Any]) -> dict[str, Any]:
+    """Overrides that switch off every synthetic noise term of a sensor (the vector ones)."""
+    return {name: [0.0] * f.shape[0] for name, f in table.items() if f.target == "noise" and f.shape == (3,)}
+
+
+def sensor_overrides(doc: Scenario) -> dict[str, dict[str, Any]]:
+    """The edge-unit overrides passed to the preset (sim_core.edge names)."""
+    gyro = doc.sensor.gyro.model_dump(exclude_none=True)
+    accel = doc.sensor.accel.model_dump(exclude_none=True)
+    noise = doc.noise
+    recorded = isinstance(noise, doc_models.PackagedRecording | doc_models.InlineRecording)
+    if recorded and not getattr(noise, "add_synthetic", False):
+        # zeros for both white-noise names are fine: sim_core only refuses two non-zero ones
+        gyro = {**_noise_free(GYRO_FIELDS), **gyro}
+        accel = {**_noise_free(ACCEL_FIELDS), **accel}
+    return {"gyro": gyro, "accel": accel}
+
+
+def _sampler(doc: Scenario, chip: str) -> Sampler:
+    s = doc.sensor
+    if s.sampling == "ideal":
+        assert s.ideal_rate_hz is not None
+        with at("/sensor/ideal_rate_hz"):
+            return IdealSampling(fs_hz=s.ideal_rate_hz)
+    if chip != "mpu6050":
+        raise ScenarioError("/sensor/preset", f"the digital chain of chip {chip!r} is not emulated in "
+                                              "scenario version 1; use sampling 'ideal'")
+    c = s.chip or doc_models.ChipSettings()
+    with at("/sensor/chip"):
+        return Mpu6050Chain(settings=Mpu6050Settings(fs_sel=c.fs_sel, afs_sel=c.afs_sel, dlpf_cfg=c.dlpf_cfg,
+                                                     smplrt_div=c.smplrt_div),
+                            clock_error_ppm=c.clock_error_ppm)
+
+
+def scenario_to_config(doc: Scenario) -> ConvertedScenario:
+    """The core config, the seed and the output wanted for a validated scenario.
+
+    Raises :class:`ScenarioError` (a ValueError with a JSON pointer) for what only the core
+    can check.
+    """
+    with at("/sensor/preset"):
+        preset = load_preset(doc.sensor.preset)
+    recording = _recording(doc.noise)
+    with at("/sensor"):
+        imu = preset.imu_model(unit_seed=doc.sensor.unit_seed, overrides=sensor_overrides(doc),
+                               recording=recording)
+    sampling = _sampler(doc, preset.chip)
+    attitude = _attitude_law(doc.motion.attitude, "/motion/attitude")
+    linear = _linear_law(doc.motion.linear, doc.motion.attitude, "/motion")
+    m = doc.motion.mounting
+    with at("/motion/mounting"):
+        mounting = Mounting(sensor_euler_rad=_euler_rad(m.rotation), lever_arm_b_m=m.lever_arm_b_m)
+    with at("/duration_s"):
+        config = SimulationConfig(duration_s=doc.duration_s, sampling=sampling, imu=imu,
+                                  motion=core_motion.Motion(attitude=attitude, linear=linear),
+                                  environment=_environment(doc.environment), mounting=mounting,
+                                  temperature=_temperature(doc.temperature))
+    if recording is not None:
+        ptr = "/noise/rate_hz" if isinstance(doc.noise, doc_models.InlineRecording) else "/noise/name"
+        with at(ptr):
+            recording.check_rate(config.output_rate_hz)
+    if "counts" in doc.output.fields and doc.sensor.sampling != "chip":
+        raise ScenarioError("/output/fields", "counts need sampling 'chip' (ideal sampling has no ADC)")
+    if not math.isfinite(config.n_samples * 1.0):  # pragma: no cover - duration is bounded
+        raise ScenarioError("/duration_s", "too long")
+    return ConvertedScenario(config=config, seed=doc.seed,
+                             output=output_spec(doc.output, chip=doc.sensor.sampling == "chip"))
+
+
+def start_simulation(converted: ConvertedScenario) -> Simulation:
+    """A Simulation of the converted scenario (ValueErrors from the core -> ScenarioError)."""
+    with at(""):
+        return Simulation(converted.config, seed=converted.seed)

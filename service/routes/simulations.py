@@ -1,0 +1,65 @@
+"""``POST /v1/simulations``: a scenario document in, the whole batch out (streamed)."""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Annotated, Any
+
+import anyio.to_thread
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import StreamingResponse
+
+from service.batch import parse_and_prepare
+from service.formats import MEDIA_TYPES, Format
+from service.limits import read_body
+from service.negotiation import negotiate
+from service.routes import problem_responses
+from service.state import ServiceState, get_state
+
+router = APIRouter(prefix="/v1/simulations", tags=["simulations"])
+State = Annotated[ServiceState, Depends(get_state)]
+
+SCENARIO_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "A scenario document (version 1); see docs/api.md and the Scenario schema.",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scenario"}}},
+    }
+}
+
+_OK: dict[int | str, dict[str, Any]] = {
+    200: {
+        "description": "The batch, streamed (chunked). Columns and layouts: docs/api.md. Headers "
+                       "X-Imutwin-Seed, X-Imutwin-Model-Version, X-Imutwin-Samples, "
+                       "X-Imutwin-Output-Rate-Hz.",
+        "content": {
+            MEDIA_TYPES["json"]: {"schema": {"$ref": "#/components/schemas/SimulationJsonResponse"}},
+            MEDIA_TYPES["csv"]: {"schema": {"type": "string"}},
+            MEDIA_TYPES["ndjson"]: {"schema": {"type": "string"}},
+            MEDIA_TYPES["npy"]: {"schema": {"type": "string", "format": "binary"}},
+        },
+    }
+}
+
+
+@router.post(
+    "",
+    summary="Simulate a scenario and return the batch",
+    description="Content negotiation by Accept (application/json, text/csv, application/x-ndjson, "
+                "application/x-npy) or the `format` query parameter, which wins.",
+    response_class=StreamingResponse,
+    responses={**_OK, **problem_responses(400, 406, 413, 422)},
+    openapi_extra=SCENARIO_BODY,
+)
+async def create_simulation(
+    request: Request,
+    state: State,
+    format: Annotated[Format | None, Query(description="json, csv, ndjson or npy; overrides Accept")] = None,
+) -> StreamingResponse:
+    fmt = negotiate(format, request.headers.get("accept"))
+    body = await read_body(request, state.settings.max_message_bytes)
+    batch = await anyio.to_thread.run_sync(partial(
+        parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
+        on_samples=state.metrics.samples.inc))
+    # A sync iterator: Starlette pulls each chunk in a worker thread (iterate_in_threadpool).
+    return StreamingResponse(batch.chunks, media_type=batch.media_type, headers=batch.headers(fmt))

@@ -1,0 +1,137 @@
+"""Response schemas (service -> client). Names end in ``Response``/``Info`` so they never
+collide with the scenario document's models in the OpenAPI components."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ProblemFieldError(Out):
+    detail: str
+    code: str
+    pointer: str | None = Field(default=None, description="JSON pointer into the request document")
+    parameter: str | None = Field(default=None, description="the query parameter, for parameter errors")
+
+
+class ProblemResponse(Out):
+    """RFC 9457 problem details (media type application/problem+json)."""
+
+    model_config = ConfigDict(extra="allow")
+    type: str = Field(description="urn:imutwin:problem:<kind>, listed in docs/api.md")
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    pointer: str | None = Field(default=None, description="the first bad field, as a JSON pointer")
+    errors: list[ProblemFieldError] | None = None
+
+
+class HealthResponse(Out):
+    status: str = Field(description="'ok' while the process serves")
+
+
+class ReadyResponse(Out):
+    status: str = Field(description="'ready' after startup, until shutdown")
+    model_version: str
+
+
+class PresetSummaryInfo(Out):
+    name: str
+    title: str
+    chip: str
+    href: str
+
+
+class PresetListResponse(Out):
+    presets: list[PresetSummaryInfo]
+
+
+class PresetResponse(Out):
+    """A preset as stored: typical values in edge units (the scenario's override names),
+    tolerances for unit draws, and the source of every number."""
+
+    name: str
+    title: str
+    chip: str
+    documents: dict[str, str]
+    gyro: dict[str, Any]
+    accel: dict[str, Any]
+    provenance: dict[str, str]
+    tolerances: dict[str, dict[str, dict[str, Any]]]
+    unverified: list[str]
+
+
+class ColumnInfo(Out):
+    name: str
+    unit: str
+    dtype: str = Field(description="numpy dtype string of the NPY field: '<f8' or '<i2'")
+
+
+class NoiseRmsInfo(Out):
+    """Expected RMS of the white noise per axis at the output (see docs/api.md, 'noise').
+
+    Chip: ``sqrt((density sqrt(ENBW))^2 + LSB^2 / 12 + recording variance)``; ideal
+    sampling: ``density sqrt(fs / 2)``. Slow terms (bias instability, random walks,
+    Gauss-Markov) and fixed biases are not included.
+    """
+
+    gyro_dps: list[float]
+    accel_mg: list[float]
+    gyro_density_dps_rthz: list[float] = Field(description="datasheet (one-sided) white density in use")
+    accel_density_ug_rthz: list[float]
+    gyro_noise_bandwidth_hz: float = Field(description="ENBW of the gyro path (DLPF, or fs/2)")
+    accel_noise_bandwidth_hz: float
+    gyro_lsb_dps: float | None = Field(default=None, description="one count, deg/s (chip only)")
+    accel_lsb_mg: float | None = None
+    recording_gyro_rms_dps: list[float] | None = None
+    recording_accel_rms_mg: list[float] | None = None
+
+
+class ScenarioFactsInfo(Out):
+    n_samples: int
+    output_rate_hz: float
+    duration_s: float = Field(description="n_samples / output_rate_hz (the batch covers [0, duration))")
+    sampling: str
+    gyro_internal_rate_hz: float
+    accel_internal_rate_hz: float
+    decimation: int
+    gyro_range_dps: float | None = None
+    accel_range_g: float | None = None
+    gyro_lsb_per_dps: float | None = None
+    accel_lsb_per_g: float | None = None
+    dlpf_gyro_bandwidth_hz: float | None = None
+    dlpf_accel_bandwidth_hz: float | None = None
+    dlpf_gyro_delay_s: float | None = None
+    dlpf_accel_delay_s: float | None = None
+    noise_rms: NoiseRmsInfo
+    columns: list[ColumnInfo]
+    bytes_per_npy_record: int
+    max_samples_per_batch: int
+    within_batch_limit: bool
+    seed: int
+    model_version: str
+
+
+class ValidateResponse(Out):
+    scenario: dict[str, Any] = Field(
+       description="the scenario document with every default filled in (schema: Scenario)")
+    facts: ScenarioFactsInfo
+
+
+class SimulationJsonResponse(Out):
+    """Columnar JSON batch (documentation of the application/json layout)."""
+
+    model_version: str
+    scenario_version: int
+    seed: int
+    n_samples: int
+    output_rate_hz: float
+    columns_order: list[str]
+    units: dict[str, str] = Field(description="column name -> unit")
+    columns: dict[str, list[float | int]] = Field(description="column name -> values, one per sample")

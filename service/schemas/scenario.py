@@ -1,0 +1,587 @@
+"""The scenario document (request direction), version 1: pydantic v2 models.
+
+Design (docs/adr/0002-scenario-document.md): one JSON document says everything about a run;
+units are in the field names (``rate_dps``, ``duration_s``, ``noise_density_dps_rthz``);
+angles are degrees; every choice among alternatives is a discriminated union on ``"type"``;
+every model forbids unknown members and every float must be finite, so nothing a client
+sends is silently dropped or turned into NaN. Cross-field facts that need the core (a
+recording's rate against the chip's output rate, a ramp too short for its target) are
+checked when :func:`service.convert.scenario_to_config` builds the core config, and reported
+with the same JSON-pointer errors.
+
+Angles: heading turns about Z (up), counter-clockwise seen from above, so a **compass
+heading is -heading_deg**; pitch turns about X (right), roll about Y (forward).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from sim_core.edge import ACCEL_FIELDS, GYRO_FIELDS
+from sim_core.presets import preset_names
+from sim_core.recordings import PACKAGED
+from sim_core.simulation import MAX_SEED
+
+SCENARIO_VERSION = 1
+
+
+class Strict(BaseModel):
+    """Base of every document model: unknown members are errors, floats must be finite,
+    and JSON types are not coerced (``"1.5"`` is not a number, ``1.0`` is not an integer)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+Positive = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Duration = Annotated[float, Field(gt=0, le=1e8, description="seconds, > 0")]
+Frequency = Annotated[float, Field(gt=0, le=1e5, description="Hz, > 0")]
+Vec3 = tuple[float, float, float]
+NonNeg3 = tuple[NonNeg, NonNeg, NonNeg]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+TempDegC = Annotated[float, Field(ge=-60, le=150)]
+
+
+# ------------------------------------------------------------------------------- sensor
+
+def _g(name: str) -> str:
+    return GYRO_FIELDS[name].doc
+
+
+def _a(name: str) -> str:
+    return ACCEL_FIELDS[name].doc
+
+
+class GyroOverrides(Strict):
+    """Gyroscope error and noise terms, in the edge units of ``sim_core.edge.GYRO_FIELDS``.
+
+    Each one given replaces the preset's value; ``noise_density_dps_rthz`` (datasheet,
+    one-sided) and ``arw_deg_rth`` (Allan) are two names for the white noise: give at most
+    one, and it replaces whichever the preset has.
+    """
+
+    bias_dps: Vec3 | None = Field(default=None, description=_g("bias_dps"))
+    bias_tempco_dps_per_degc: Vec3 | None = Field(default=None, description=_g("bias_tempco_dps_per_degc"))
+    turn_on_bias_sigma_dps: NonNeg3 | None = Field(default=None, description=_g("turn_on_bias_sigma_dps"))
+    scale_error_pct: Vec3 | None = Field(default=None, description=_g("scale_error_pct"))
+    scale_tempco_pct_per_degc: Vec3 | None = Field(default=None, description=_g("scale_tempco_pct_per_degc"))
+    nonorthogonality_deg: tuple[float, float, float, float, float, float] | None = Field(
+        default=None, description=_g("nonorthogonality_deg"))
+    g_sensitivity_dps_per_g: tuple[Vec3, Vec3, Vec3] | None = Field(
+        default=None, description=_g("g_sensitivity_dps_per_g"))
+    nonlinearity_per_dps: Vec3 | None = Field(default=None, description=_g("nonlinearity_per_dps"))
+    noise_density_dps_rthz: NonNeg3 | None = Field(default=None, description=_g("noise_density_dps_rthz"))
+    arw_deg_rth: NonNeg3 | None = Field(default=None, description=_g("arw_deg_rth"))
+    bias_instability_deg_h: NonNeg3 | None = Field(default=None, description=_g("bias_instability_deg_h"))
+    bias_instability_tau_min_s: Positive | None = Field(
+        default=None, description=_g("bias_instability_tau_min_s"))
+    bias_instability_tau_max_s: Positive | None = Field(
+        default=None, description=_g("bias_instability_tau_max_s"))
+    rrw_deg_h_rth: NonNeg3 | None = Field(default=None, description=_g("rrw_deg_h_rth"))
+    gm_sigma_dps: NonNeg3 | None = Field(default=None, description=_g("gm_sigma_dps"))
+    gm_tau_s: Positive | None = Field(default=None, description=_g("gm_tau_s"))
+
+    @model_validator(mode="after")
+    def _one_white_name(self) -> GyroOverrides:
+        if self.noise_density_dps_rthz is not None and self.arw_deg_rth is not None:
+            raise ValueError("give noise_density_dps_rthz (datasheet, one-sided) or arw_deg_rth "
+                             "(Allan, = density / sqrt(2)), not both")
+        return self
+
+
+class AccelOverrides(Strict):
+    """Accelerometer error and noise terms, in the edge units of ``sim_core.edge.ACCEL_FIELDS``.
+
+    ``noise_density_ug_rthz`` (datasheet) and ``vrw_m_s_rth`` (Allan) name the same white
+    noise: give at most one.
+    """
+
+    bias_mg: Vec3 | None = Field(default=None, description=_a("bias_mg"))
+    bias_tempco_mg_per_degc: Vec3 | None = Field(default=None, description=_a("bias_tempco_mg_per_degc"))
+    turn_on_bias_sigma_mg: NonNeg3 | None = Field(default=None, description=_a("turn_on_bias_sigma_mg"))
+    scale_error_pct: Vec3 | None = Field(default=None, description=_a("scale_error_pct"))
+    scale_tempco_pct_per_degc: Vec3 | None = Field(default=None, description=_a("scale_tempco_pct_per_degc"))
+    misalignment_deg: Vec3 | None = Field(default=None, description=_a("misalignment_deg"))
+    nonlinearity_per_g: Vec3 | None = Field(default=None, description=_a("nonlinearity_per_g"))
+    noise_density_ug_rthz: NonNeg3 | None = Field(default=None, description=_a("noise_density_ug_rthz"))
+    vrw_m_s_rth: NonNeg3 | None = Field(default=None, description=_a("vrw_m_s_rth"))
+    bias_instability_ug: NonNeg3 | None = Field(default=None, description=_a("bias_instability_ug"))
+    bias_instability_tau_min_s: Positive | None = Field(
+        default=None, description=_a("bias_instability_tau_min_s"))
+    bias_instability_tau_max_s: Positive | None = Field(
+        default=None, description=_a("bias_instability_tau_max_s"))
+    rrw_ug_rts: NonNeg3 | None = Field(default=None, description=_a("rrw_ug_rts"))
+    gm_sigma_mg: NonNeg3 | None = Field(default=None, description=_a("gm_sigma_mg"))
+    gm_tau_s: Positive | None = Field(default=None, description=_a("gm_tau_s"))
+
+    @model_validator(mode="after")
+    def _one_white_name(self) -> AccelOverrides:
+        if self.noise_density_ug_rthz is not None and self.vrw_m_s_rth is not None:
+            raise ValueError("give noise_density_ug_rthz (datasheet, one-sided) or vrw_m_s_rth "
+                             "(Allan, = density / sqrt(2)), not both")
+        return self
+
+
+class ChipSettings(Strict):
+    """MPU-6050 register fields that shape the output (defaults: the power-on values)."""
+
+    fs_sel: int = Field(
+        default=0, ge=0, le=3, description="GYRO_CONFIG FS_SEL: +/-250, 500, 1000, 2000 deg/s")
+    afs_sel: int = Field(default=0, ge=0, le=3, description="ACCEL_CONFIG AFS_SEL: +/-2, 4, 8, 16 g")
+    dlpf_cfg: int = Field(default=0, ge=0, le=7, description="CONFIG DLPF_CFG (0 and 7: gyro at 8 kHz)")
+    smplrt_div: int = Field(default=0, ge=0, le=255, description="SMPLRT_DIV: output = gyro rate / (1 + div)")
+    clock_error_ppm: float = Field(default=0.0, ge=-50_000, le=50_000,
+                                   description="the chip's clock error; samples keep their nominal times")
+
+
+class Sensor(Strict):
+    """Which sensor: a preset, one drawn unit of it, overrides, and how it is sampled."""
+
+    preset: str = Field(default="mpu6050", description="a preset name (GET /v1/presets)")
+    unit_seed: Seed | None = Field(
+        default=None, description="draw one unit from the preset's tolerances (unit-to-unit spread); "
+                          "null: the typical part")
+    gyro: GyroOverrides = Field(default_factory=GyroOverrides)
+    accel: AccelOverrides = Field(default_factory=AccelOverrides)
+    sampling: Literal["chip", "ideal"] = Field(
+        default="chip", description="'chip': the digital chain (DLPF, decimation, ADC, counts); "
+                            "'ideal': the analog signal sampled at ideal_rate_hz")
+    chip: ChipSettings | None = Field(default=None, description="register settings (sampling 'chip' only)")
+    ideal_rate_hz: Frequency | None = Field(default=None, description="sample rate (sampling 'ideal' only)")
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        names = preset_names()
+        if v not in names:
+            raise ValueError(f"unknown preset {v!r}; known: {', '.join(names)}")
+        return v
+
+    @model_validator(mode="after")
+    def _sampling_fields(self) -> Sensor:
+        if self.sampling == "ideal":
+            if self.chip is not None:
+                raise ValueError("chip settings apply to sampling 'chip' only")
+            if self.ideal_rate_hz is None:
+                raise ValueError("sampling 'ideal' needs ideal_rate_hz")
+        else:
+            if self.ideal_rate_hz is not None:
+                raise ValueError("ideal_rate_hz applies to sampling 'ideal' only")
+            if self.chip is None:
+                self.chip = ChipSettings()
+        return self
+
+
+# ------------------------------------------------------------------------------- profiles
+
+class Hold(Strict):
+    """Keep the value for ``duration_s``."""
+
+    type: Literal["hold"]
+    duration_s: Duration
+
+
+class AngleConstantRate(Strict):
+    """Turn at a constant ``rate_dps`` for ``duration_s``."""
+
+    type: Literal["constant_rate"]
+    rate_dps: float
+    duration_s: Duration
+
+
+class AngleRampTo(Strict):
+    """Turn to ``target_deg`` at ``rate_limit_dps``, then hold until ``duration_s`` (if given)."""
+
+    type: Literal["ramp_to"]
+    target_deg: float
+    rate_limit_dps: Positive
+    duration_s: Duration | None = None
+
+
+class AngleSinusoid(Strict):
+    """``offset_deg + amplitude_deg sin(2 pi frequency_hz tau + phase_deg)``, tau from the start."""
+
+    type: Literal["sinusoid"]
+    amplitude_deg: float
+    frequency_hz: Frequency
+    duration_s: Duration
+    phase_deg: float = 0.0
+    offset_deg: float = 0.0
+
+
+AngleSegment = Annotated[AngleConstantRate | AngleRampTo | AngleSinusoid | Hold, Field(discriminator="type")]
+
+
+class AngleProfile(Strict):
+    """One Euler angle over time: ``initial_deg``, then the segments in turn (the value holds
+    after the last). Each segment starts where the previous ended; a sinusoid is absolute."""
+
+    initial_deg: float = 0.0
+    segments: list[AngleSegment] = Field(default_factory=list, max_length=10_000)
+
+
+class RateConstantAccel(Strict):
+    """Change the body rate at a constant ``accel_dps2`` for ``duration_s``."""
+
+    type: Literal["constant_accel"]
+    accel_dps2: float
+    duration_s: Duration
+
+
+class RateRampTo(Strict):
+    """Change the rate to ``target_dps`` at ``accel_limit_dps2``, then hold."""
+
+    type: Literal["ramp_to"]
+    target_dps: float
+    accel_limit_dps2: Positive
+    duration_s: Duration | None = None
+
+
+class RateSinusoid(Strict):
+    """``offset_dps + amplitude_dps sin(2 pi frequency_hz tau + phase_deg)``."""
+
+    type: Literal["sinusoid"]
+    amplitude_dps: float
+    frequency_hz: Frequency
+    duration_s: Duration
+    phase_deg: float = 0.0
+    offset_dps: float = 0.0
+
+
+RateSegment = Annotated[RateConstantAccel | RateRampTo | RateSinusoid | Hold, Field(discriminator="type")]
+
+
+class RateProfile(Strict):
+    """One body angular rate over time (deg/s)."""
+
+    initial_dps: float = 0.0
+    segments: list[RateSegment] = Field(default_factory=list, max_length=10_000)
+
+
+class AccelConstantJerk(Strict):
+    """Change the acceleration at a constant ``jerk_m_s3`` for ``duration_s``."""
+
+    type: Literal["constant_jerk"]
+    jerk_m_s3: float
+    duration_s: Duration
+
+
+class AccelRampTo(Strict):
+    """Change the acceleration to ``target_m_s2`` at ``jerk_limit_m_s3``, then hold."""
+
+    type: Literal["ramp_to"]
+    target_m_s2: float
+    jerk_limit_m_s3: Positive
+    duration_s: Duration | None = None
+
+
+class AccelSinusoid(Strict):
+    """``offset_m_s2 + amplitude_m_s2 sin(2 pi frequency_hz tau + phase_deg)``."""
+
+    type: Literal["sinusoid"]
+    amplitude_m_s2: float
+    frequency_hz: Frequency
+    duration_s: Duration
+    phase_deg: float = 0.0
+    offset_m_s2: float = 0.0
+
+
+AccelSegment = Annotated[AccelConstantJerk | AccelRampTo | AccelSinusoid | Hold, Field(discriminator="type")]
+
+
+class AccelProfile(Strict):
+    """One linear acceleration component over time (m/s^2, navigation frame)."""
+
+    initial_m_s2: float = 0.0
+    segments: list[AccelSegment] = Field(default_factory=list, max_length=10_000)
+
+
+# ------------------------------------------------------------------------------- motion
+
+class EulerDeg(Strict):
+    """An attitude as Euler-Krylov angles, degrees (compass heading = -heading_deg)."""
+
+    heading_deg: float = 0.0
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
+
+
+class StaticAttitude(Strict):
+    """At rest at a fixed attitude."""
+
+    type: Literal["static"]
+    attitude: EulerDeg = Field(default_factory=EulerDeg)
+
+
+class ConstantRates(Strict):
+    """Kholopov's experiment: heading, pitch and roll all change at constant rates at once."""
+
+    type: Literal["constant_rates"]
+    initial: EulerDeg = Field(default_factory=EulerDeg)
+    heading_rate_dps: float = 0.0
+    pitch_rate_dps: float = 0.0
+    roll_rate_dps: float = 0.0
+
+
+class EulerProfileAttitude(Strict):
+    """Each Euler angle follows its own segment profile (angles in deg, rates in deg/s)."""
+
+    type: Literal["euler_profile"]
+    heading: AngleProfile = Field(default_factory=AngleProfile)
+    pitch: AngleProfile = Field(default_factory=AngleProfile)
+    roll: AngleProfile = Field(default_factory=AngleProfile)
+
+
+class BodyRatesAttitude(Strict):
+    """Body rates about body X, Y, Z as profiles (deg/s), integrated from ``initial``."""
+
+    type: Literal["body_rates"]
+    initial: EulerDeg = Field(default_factory=EulerDeg)
+    rate_x: RateProfile = Field(default_factory=RateProfile)
+    rate_y: RateProfile = Field(default_factory=RateProfile)
+    rate_z: RateProfile = Field(default_factory=RateProfile)
+
+
+class RecordedAttitude(Strict):
+    """A recorded trajectory: times, attitudes (``q_nb`` scalar-first body-to-nav quaternions,
+    or ``euler_deg`` rows ``[heading, pitch, roll]``), optionally positions ``p_n_m`` or linear
+    accelerations ``a_n_m_s2`` in the navigation frame (east, north, up) at the same times.
+    Resampled by a cubic rotation spline; outside the recorded span the attitude holds."""
+
+    type: Literal["recorded"]
+    times_s: list[float] = Field(min_length=2, max_length=1_000_000)
+    q_nb: list[tuple[float, float, float, float]] | None = None
+    euler_deg: list[Vec3] | None = None
+    p_n_m: list[Vec3] | None = None
+    a_n_m_s2: list[Vec3] | None = None
+
+    @model_validator(mode="after")
+    def _one_of_each(self) -> RecordedAttitude:
+        if (self.q_nb is None) == (self.euler_deg is None):
+            raise ValueError("give exactly one of q_nb (quaternions) or euler_deg (Euler angles)")
+        if self.p_n_m is not None and self.a_n_m_s2 is not None:
+            raise ValueError("give at most one of p_n_m (positions) or a_n_m_s2 (accelerations)")
+        return self
+
+
+Attitude = Annotated[
+    StaticAttitude | ConstantRates | EulerProfileAttitude | BodyRatesAttitude | RecordedAttitude,
+    Field(discriminator="type"),
+]
+
+
+class Vibration(Strict):
+    """A sinusoidal vibration on one navigation axis."""
+
+    axis: Literal["x", "y", "z"]
+    amplitude_m_s2: float
+    frequency_hz: Frequency
+    phase_deg: float = 0.0
+
+
+class AccelProfileLinear(Strict):
+    """Linear acceleration of the body (rotation centre) in the navigation frame (east,
+    north, up), a profile per axis plus vibration terms."""
+
+    type: Literal["accel_profile"]
+    x: AccelProfile = Field(default_factory=AccelProfile)
+    y: AccelProfile = Field(default_factory=AccelProfile)
+    z: AccelProfile = Field(default_factory=AccelProfile)
+    vibration: list[Vibration] = Field(default_factory=list, max_length=1000)
+
+
+class RecordedPositionLinear(Strict):
+    """Recorded positions (m, navigation frame), twice differentiated by a cubic spline."""
+
+    type: Literal["recorded_position"]
+    times_s: list[float] = Field(min_length=4, max_length=1_000_000)
+    p_n_m: list[Vec3]
+
+
+class RecordedAccelLinear(Strict):
+    """Recorded linear accelerations (m/s^2, navigation frame), cubic-spline interpolated."""
+
+    type: Literal["recorded_accel"]
+    times_s: list[float] = Field(min_length=2, max_length=1_000_000)
+    a_n_m_s2: list[Vec3]
+
+
+Linear = Annotated[
+    AccelProfileLinear | RecordedPositionLinear | RecordedAccelLinear, Field(discriminator="type")
+]
+
+
+class Mounting(Strict):
+    """How the sensor sits on the body: a fixed rotation (sensor to body, Euler angles) and
+    its position relative to the rotation centre, body frame (m)."""
+
+    rotation: EulerDeg = Field(default_factory=EulerDeg)
+    lever_arm_b_m: Vec3 = (0.0, 0.0, 0.0)
+
+
+class Motion(Strict):
+    """Attitude law, optional linear motion, and the mounting of the sensor."""
+
+    attitude: Attitude = Field(default_factory=lambda: StaticAttitude(type="static"))
+    linear: Linear | None = None
+    mounting: Mounting = Field(default_factory=Mounting)
+
+    @model_validator(mode="after")
+    def _single_linear(self) -> Motion:
+        att = self.attitude
+        if isinstance(att, RecordedAttitude) and (att.p_n_m or att.a_n_m_s2) and self.linear is not None:
+            raise ValueError("the recorded attitude carries positions/accelerations already; "
+                             "remove motion.linear or those columns")
+        return self
+
+
+# ------------------------------------------------------------------------- temperature
+
+class ConstantTemp(Strict):
+    type: Literal["constant"]
+    temp_degc: TempDegC = 25.0
+
+
+class LinearRampTemp(Strict):
+    """``start_degc + rate_degc_per_s t``, clamped at ``end_degc`` if given."""
+
+    type: Literal["linear_ramp"]
+    start_degc: TempDegC
+    rate_degc_per_s: float
+    end_degc: TempDegC | None = None
+
+
+class WarmupTemp(Strict):
+    """``ambient_degc + rise_degc (1 - exp(-t / tau_s))``."""
+
+    type: Literal["warmup"]
+    ambient_degc: TempDegC
+    rise_degc: float
+    tau_s: Positive
+
+
+class TableTemp(Strict):
+    """Piecewise linear through the points; the end values hold."""
+
+    type: Literal["table"]
+    times_s: list[float] = Field(min_length=1, max_length=1_000_000)
+    temps_degc: list[TempDegC] = Field(min_length=1, max_length=1_000_000)
+
+
+Temperature = Annotated[ConstantTemp | LinearRampTemp | WarmupTemp | TableTemp, Field(discriminator="type")]
+
+
+# ------------------------------------------------------------------------- environment
+
+class Environment(Strict):
+    """Gravity and Earth rotation (navigation frame east, north, up)."""
+
+    gravity_model: Literal["constant", "wgs84"] = Field(
+        default="constant",
+        description="'constant': gravity_m_s2; 'wgs84': WGS-84 normal gravity at latitude_deg/height_m")
+    gravity_m_s2: Positive | None = Field(default=None, description="constant model only; default 9.80665")
+    latitude_deg: float = Field(default=0.0, ge=-90, le=90)
+    height_m: float = Field(default=0.0, ge=-11_000, le=100_000)
+    earth_rotation: bool = Field(default=False, description="add the Earth's rate (7.292115e-5 rad/s)")
+
+    @model_validator(mode="after")
+    def _gravity(self) -> Environment:
+        if self.gravity_model == "wgs84" and self.gravity_m_s2 is not None:
+            raise ValueError("gravity_m_s2 applies to gravity_model 'constant' only")
+        return self
+
+
+# ------------------------------------------------------------------------------- noise
+
+class SyntheticNoise(Strict):
+    """Noise from the sensor's terms (preset and overrides) only."""
+
+    type: Literal["synthetic"]
+
+
+class PackagedRecording(Strict):
+    """A recording shipped with imutwin, replayed as the noise (Kholopov's method)."""
+
+    type: Literal["recording"]
+    name: str = Field(description="e.g. 'mpu6050-rest-100hz' (a real MPU-6050 at rest, 100 Hz)")
+    add_synthetic: bool = Field(
+        default=False, description="keep the preset's synthetic noise terms as well (default: the "
+                           "recording is the noise; explicit overrides always apply)")
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in PACKAGED:
+            raise ValueError(f"unknown recording {v!r}; known: {', '.join(sorted(PACKAGED))}")
+        return v
+
+
+class InlineRecording(Strict):
+    """A rest recording sent inline: rows ``[ax, ay, az, gx, gy, gz]`` at ``rate_hz``, in raw
+    counts (with the ranges they were taken at) or SI (m/s^2, rad/s). Its mean is removed;
+    playback starts at a seeded offset and wraps; its rate must equal the output rate."""
+
+    type: Literal["inline_recording"]
+    rate_hz: Frequency
+    units: Literal["counts", "si"]
+    gyro_range_dps: Literal[250, 500, 1000, 2000] = 250
+    accel_range_g: Literal[2, 4, 8, 16] = 2
+    rows: list[tuple[float, float, float, float, float, float]] = Field(min_length=2, max_length=2_000_000)
+    add_synthetic: bool = False
+
+    @model_validator(mode="after")
+    def _ranges_for_counts(self) -> InlineRecording:
+        given = {"gyro_range_dps", "accel_range_g"} & self.model_fields_set
+        if self.units == "si" and given:
+            raise ValueError(f"{', '.join(sorted(given))} apply to units 'counts' only")
+        return self
+
+
+Noise = Annotated[SyntheticNoise | PackagedRecording | InlineRecording, Field(discriminator="type")]
+
+
+# ------------------------------------------------------------------------------ output
+
+OutputField = Literal["si", "counts", "truth", "temperature"]
+
+
+def _default_fields() -> list[OutputField]:
+    return ["si"]
+
+
+class Output(Strict):
+    """What the batch contains. ``si``: measured gyro and accel; ``counts``: raw int16
+    gyro, accel and temperature (sampling 'chip'); ``temperature``: die temperature, degC;
+    ``truth``: chip-clock time, attitude (quaternion and Euler angles, deg) and the true
+    rate and specific force. ``t_s`` is always there. ``units``: 'si' (rad/s, m/s^2) or
+    'dps_g' (deg/s, g = 9.80665 m/s^2) for the gyro and accel columns."""
+
+    fields: list[OutputField] = Field(default_factory=_default_fields, min_length=1, max_length=4)
+    units: Literal["si", "dps_g"] = "si"
+
+    @field_validator("fields")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("fields must not repeat")
+        return v
+
+
+# ----------------------------------------------------------------------------- document
+
+class Scenario(Strict):
+    """A scenario document, version 1: what to simulate and what to return."""
+
+    version: Literal[1] = Field(description="document version; this service reads version 1")
+    name: str | None = Field(default=None, max_length=200)
+    description: str | None = Field(default=None, max_length=5000)
+    duration_s: Duration
+    seed: Seed = Field(default=0, description="the same scenario and seed give the same samples, bit for bit")
+    sensor: Sensor = Field(default_factory=Sensor)
+    motion: Motion = Field(default_factory=Motion)
+    temperature: Temperature = Field(default_factory=lambda: ConstantTemp(type="constant"))
+    environment: Environment = Field(default_factory=Environment)
+    noise: Noise = Field(default_factory=lambda: SyntheticNoise(type="synthetic"))
+    output: Output = Field(default_factory=Output)

@@ -1,0 +1,30 @@
+"""The per-app state the factory builds (settings, metrics, limiters), typed for routes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from starlette.requests import HTTPConnection
+
+from service.limits import SlotLimiter
+from service.metrics import Metrics
+from service.settings import Settings
+
+
+@dataclass
+class ServiceState:
+    settings: Settings
+    metrics: Metrics = field(default_factory=Metrics)
+    ready: bool = False
+    streams: SlotLimiter = field(init=False)
+    devices: SlotLimiter = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.streams = SlotLimiter(self.settings.max_streams, "streams", self.metrics.active_streams)
+        self.devices = SlotLimiter(self.settings.max_devices, "devices")
+
+
+def get_state(conn: HTTPConnection) -> ServiceState:
+    """FastAPI dependency (HTTP and WebSocket): the state of the app serving ``conn``."""
+    state: ServiceState = conn.app.state.imutwin
+    return state
