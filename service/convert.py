@@ -27,7 +27,7 @@ from service.schemas.scenario import Scenario
 from sim_core import motion as core_motion
 from sim_core import profiles as core_profiles
 from sim_core import temperature as core_temp
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings
 from sim_core.chip.spec import MPU6050
 from sim_core.edge import ACCEL_FIELDS, DEG, GYRO_FIELDS
 from sim_core.environment import STANDARD_GRAVITY_M_S2, Environment
@@ -319,9 +319,13 @@ def _sampler(doc: Scenario, chip: str) -> Sampler:
                                               "scenario version 1; use sampling 'ideal'")
     c = s.chip or doc_models.ChipSettings()
     with at("/sensor/chip"):
-        return Mpu6050Chain(settings=Mpu6050Settings(fs_sel=c.fs_sel, afs_sel=c.afs_sel, dlpf_cfg=c.dlpf_cfg,
-                                                     smplrt_div=c.smplrt_div),
-                            clock_error_ppm=c.clock_error_ppm)
+        settings = Mpu6050Settings(fs_sel=c.fs_sel, afs_sel=c.afs_sel, dlpf_cfg=c.dlpf_cfg,
+                                   smplrt_div=c.smplrt_div)
+    if s.sampling == "chip_fast":
+        with at("/sensor/sampling"):
+            return Mpu6050FastChain(settings=settings, clock_error_ppm=c.clock_error_ppm)
+    with at("/sensor/chip"):
+        return Mpu6050Chain(settings=settings, clock_error_ppm=c.clock_error_ppm)
 
 
 def scenario_to_config(doc: Scenario) -> ConvertedScenario:
@@ -351,12 +355,12 @@ def scenario_to_config(doc: Scenario) -> ConvertedScenario:
         ptr = "/noise/rate_hz" if isinstance(doc.noise, doc_models.InlineRecording) else "/noise/name"
         with at(ptr):
             recording.check_rate(config.output_rate_hz)
-    if "counts" in doc.output.fields and doc.sensor.sampling != "chip":
+    if "counts" in doc.output.fields and doc.sensor.sampling == "ideal":
         raise ScenarioError("/output/fields", "counts need sampling 'chip' (ideal sampling has no ADC)")
     if not math.isfinite(config.n_samples * 1.0):  # pragma: no cover - duration is bounded
         raise ScenarioError("/duration_s", "too long")
     return ConvertedScenario(config=config, seed=doc.seed,
-                             output=output_spec(doc.output, chip=doc.sensor.sampling == "chip"))
+                             output=output_spec(doc.output, chip=doc.sensor.sampling != "ideal"))
 
 
 def start_simulation(converted: ConvertedScenario) -> Simulation:

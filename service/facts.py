@@ -23,7 +23,7 @@ from service.convert import ConvertedScenario
 from service.schemas.responses import ColumnInfo, NoiseRmsInfo, ScenarioFactsInfo
 from sim_core import MODEL_VERSION
 from sim_core.chip import dlpf
-from sim_core.chip.chain import Mpu6050Chain
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain
 from sim_core.edge import DEG
 from sim_core.environment import STANDARD_GRAVITY_M_S2
 
@@ -35,7 +35,7 @@ def _list(x: Any, scale: float = 1.0) -> list[float]:
     return [float(v) / scale for v in np.asarray(x, dtype=np.float64)]
 
 
-def scenario_facts(conv: ConvertedScenario, *, max_samples: int) -> ScenarioFactsInfo:
+def scenario_facts(conv: ConvertedScenario, *, sampling: str, max_samples: int) -> ScenarioFactsInfo:
     cfg = conv.config
     s = cfg.sampling
     imu = cfg.imu
@@ -45,6 +45,11 @@ def scenario_facts(conv: ConvertedScenario, *, max_samples: int) -> ScenarioFact
     rec_g_var = np.var(rec.gyro_rad_s, axis=0) if rec is not None else np.zeros(3)
     rec_a_var = np.var(rec.accel_m_s2, axis=0) if rec is not None else np.zeros(3)
     chip: dict[str, Any] = {}
+    if isinstance(s, Mpu6050FastChain):  # the same chip facts as the full chain it stands for
+        s = Mpu6050Chain(settings=s.settings, clock_error_ppm=s.clock_error_ppm, spec=s.spec)
+    internal_rate = s.gyro_rate_hz
+    accel_rate = s.gyro_rate_hz / s.accel_ratio
+    decimation = s.decimation
     if isinstance(s, Mpu6050Chain):
         g_enbw = dlpf.noise_bandwidth_hz(s.gyro_filter)
         a_enbw = dlpf.noise_bandwidth_hz(s.accel_filter)
@@ -61,12 +66,10 @@ def scenario_facts(conv: ConvertedScenario, *, max_samples: int) -> ScenarioFact
             "dlpf_gyro_bandwidth_hz": gds.bandwidth_hz, "dlpf_accel_bandwidth_hz": ads.bandwidth_hz,
             "dlpf_gyro_delay_s": gds.delay_s, "dlpf_accel_delay_s": ads.delay_s,
         }
-        accel_rate = s.gyro_rate_hz / s.accel_ratio
     else:
         g_enbw = a_enbw = s.gyro_rate_hz / 2.0
         g_lsb = a_lsb = 0.0
         g_q = a_q = 0.0
-        accel_rate = s.gyro_rate_hz / s.accel_ratio
     g_rms = np.sqrt(g_density**2 * g_enbw + g_q + rec_g_var)
     a_rms = np.sqrt(a_density**2 * a_enbw + a_q + rec_a_var)
     noise = NoiseRmsInfo(
@@ -81,8 +84,8 @@ def scenario_facts(conv: ConvertedScenario, *, max_samples: int) -> ScenarioFact
     n = cfg.n_samples
     return ScenarioFactsInfo(
         n_samples=n, output_rate_hz=cfg.output_rate_hz, duration_s=n / cfg.output_rate_hz,
-        sampling="chip" if isinstance(s, Mpu6050Chain) else "ideal",
-        gyro_internal_rate_hz=s.gyro_rate_hz, accel_internal_rate_hz=accel_rate, decimation=s.decimation,
+        sampling=sampling,
+        gyro_internal_rate_hz=internal_rate, accel_internal_rate_hz=accel_rate, decimation=decimation,
         noise_rms=noise,
         columns=[ColumnInfo(name=c.name, unit=c.unit, dtype=c.dtype) for c in spec.columns],
         bytes_per_npy_record=spec.numpy_dtype().itemsize,

@@ -391,3 +391,19 @@ def test_internal_errors_are_problem_json_500(monkeypatch):
         r = c.post("/v1/simulations", json=SCENARIO)
     assert r.status_code == 500 and r.headers["content-type"] == "application/problem+json"
     assert "bug" not in r.text  # nothing internal leaks
+
+
+def test_chip_fast_path_matches_core_and_is_refused_where_noise_correlates(client):
+    doc = {"version": 1, "duration_s": 2.0, "seed": 8,
+           "sensor": {"sampling": "chip_fast", "chip": {"dlpf_cfg": 0, "smplrt_div": 79}},
+           "output": {"fields": ["si", "counts"]}}
+    r = client.post("/v1/simulations?format=npy", json=doc)
+    assert r.status_code == 200, r.text
+    assert_columns_match(decode("npy", r.content), expected_columns(core_batch(doc)))
+    f = client.post("/v1/scenarios/validate", json=doc).json()["facts"]
+    assert f["sampling"] == "chip_fast" and f["output_rate_hz"] == 100.0
+    assert f["gyro_internal_rate_hz"] == 8000.0  # the chip's rates, not the fast path's
+    p = client.post("/v1/simulations", json={**doc, "sensor": {"sampling": "chip_fast",
+                                                               "chip": {"dlpf_cfg": 6,
+                                                                        "smplrt_div": 0}}}).json()
+    assert p["status"] == 422 and p["pointer"] == "/sensor/sampling" and "correlate" in p["detail"]

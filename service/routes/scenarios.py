@@ -24,7 +24,8 @@ def validate_body(body: bytes, max_samples: int) -> ValidateResponse:
     doc = parse_scenario(body)
     conv = convert(doc)
     return ValidateResponse(scenario=doc.model_dump(mode="json"),
-                            facts=scenario_facts(conv, max_samples=max_samples))
+                            facts=scenario_facts(conv, sampling=doc.sensor.sampling,
+                                                  max_samples=max_samples))
 
 
 @router.post(

@@ -145,10 +145,14 @@ class Sensor(Strict):
                           "null: the typical part")
     gyro: GyroOverrides = Field(default_factory=GyroOverrides)
     accel: AccelOverrides = Field(default_factory=AccelOverrides)
-    sampling: Literal["chip", "ideal"] = Field(
-        default="chip", description="'chip': the digital chain (DLPF, decimation, ADC, counts); "
-                            "'ideal': the analog signal sampled at ideal_rate_hz")
-    chip: ChipSettings | None = Field(default=None, description="register settings (sampling 'chip' only)")
+    sampling: Literal["chip", "chip_fast", "ideal"] = Field(
+        default="chip",
+        description="'chip': the digital chain (noise at the internal rate, DLPF, decimation, ADC, "
+                    "counts); 'chip_fast': the statistically equivalent fast path (white noise drawn "
+                    "at the output rate with the DLPF's noise bandwidth; refused where successive "
+                    "output samples would correlate); 'ideal': the analog signal sampled at "
+                    "ideal_rate_hz")
+    chip: ChipSettings | None = Field(default=None, description="register settings (the chip samplings)")
     ideal_rate_hz: Frequency | None = Field(default=None, description="sample rate (sampling 'ideal' only)")
 
     @field_validator("preset")
@@ -163,7 +167,7 @@ class Sensor(Strict):
     def _sampling_fields(self) -> Sensor:
         if self.sampling == "ideal":
             if self.chip is not None:
-                raise ValueError("chip settings apply to sampling 'chip' only")
+                raise ValueError("chip settings apply to sampling 'chip' or 'chip_fast' only")
             if self.ideal_rate_hz is None:
                 raise ValueError("sampling 'ideal' needs ideal_rate_hz")
         else:
