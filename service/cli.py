@@ -47,14 +47,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from service.settings import Settings
 
-    for attr, env in _ENV_FLAGS.items():  # flags win over the environment; the factory reads env
-        value = getattr(args, attr)
-        if value is not None:
-            os.environ[env] = str(value)
+    flags = {attr: getattr(args, attr) for attr in _ENV_FLAGS if getattr(args, attr) is not None}
     try:
-        settings = Settings()  # fail loudly here, before uvicorn starts
+        settings = Settings(**flags)  # fail loudly here, before uvicorn starts
     except ValidationError as exc:
         return _settings_error(exc)
+    for attr, value in flags.items():  # the factory (uvicorn --factory) reads the environment
+        os.environ[_ENV_FLAGS[attr]] = str(value)
     uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
                 log_level=settings.log_level, proxy_headers=False, server_header=False)
     return 0

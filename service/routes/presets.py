@@ -22,7 +22,7 @@ def list_presets() -> PresetListResponse:
 
 
 @router.get("/{name}", summary="One preset: typical values, tolerances, provenance",
-            responses=problem_responses(404))
+            responses=problem_responses(404, 422))
 def get_preset(name: str) -> PresetResponse:
     if name not in preset_names():
         raise ProblemError(404, "not-found", f"no preset {name!r}; known: {', '.join(preset_names())}")

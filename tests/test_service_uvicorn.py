@@ -1,0 +1,120 @@
+"""Through a real socket: ``imutwin serve`` (uvicorn, factory mode) on 127.0.0.1, a free port.
+
+Checks what TestClient cannot: the batch really leaves as HTTP/1.1 chunks, decodes to the
+core's samples, and the server keeps serving other requests while it streams.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import httpx
+import pytest
+
+from tests.test_service_api import assert_columns_match, core_batch, decode, expected_columns
+
+STARTUP_S = 30.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    port = _free_port()
+    log_path = tmp_path_factory.mktemp("uvicorn") / "serve.log"
+    env = {**os.environ, "IMUTWIN_PORT": str(port), "IMUTWIN_HOST": "127.0.0.1",
+           "IMUTWIN_LOG_LEVEL": "warning",
+           "IMUTWIN_MAX_SAMPLES_PER_BATCH": "500000"}
+    log = log_path.open("wb")
+    proc = subprocess.Popen([sys.executable, "-c",
+                             "from service.cli import main; raise SystemExit(main(['serve']))"],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while True:
+            try:
+                if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                out = log_path.read_text(errors="replace")
+                pytest.fail(f"imutwin serve did not become ready in {STARTUP_S} s:\n{out}")
+            time.sleep(0.1)
+        yield base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            proc.kill()
+            proc.wait(timeout=10)
+        log.close()
+
+
+SCENARIO = {"version": 1, "duration_s": 25.0, "seed": 21,
+            "sensor": {"chip": {"dlpf_cfg": 1, "smplrt_div": 0}},
+            "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 10.0,
+                                    "roll_rate_dps": -4.0}},
+            "output": {"fields": ["si", "counts"]}}
+
+
+@pytest.mark.parametrize("fmt", ["csv", "npy", "json"])
+def test_batch_is_chunked_and_decodes_to_the_core_batch(server, fmt):
+    chunks = 0
+    parts = []
+    with httpx.Client(timeout=60.0) as client, client.stream(
+            "POST", f"{server}/v1/simulations", params={"format": fmt}, json=SCENARIO) as r:
+        assert r.status_code == 200
+        assert r.headers["transfer-encoding"] == "chunked" and "content-length" not in r.headers
+        assert r.http_version == "HTTP/1.1"
+        for part in r.iter_raw():
+            chunks += 1
+            parts.append(part)
+    body = b"".join(parts)
+    core = core_batch(SCENARIO)
+    assert core.n == 25_000
+    got = decode(fmt, body)
+    assert len(got["t_s"]) == core.n
+    assert_columns_match(got, expected_columns(core))
+    assert chunks > 1  # streamed in pieces, not one buffered body
+
+
+def test_other_requests_are_served_while_a_batch_streams(server):
+    doc = {**SCENARIO, "duration_s": 400.0}  # 400 k samples at 1 kHz: a few seconds of work
+    with httpx.Client(timeout=60.0) as client, client.stream(
+            "POST", f"{server}/v1/simulations?format=csv", json=doc) as r:
+        it = r.iter_raw()
+        first = next(it)
+        assert first.startswith(b"t_s,")
+        t0 = time.monotonic()
+        health = httpx.get(f"{server}/healthz", timeout=5.0)
+        latency = time.monotonic() - t0
+        assert health.status_code == 200
+        assert latency < 2.0, latency  # the event loop is not blocked by the batch
+        n = sum(part.count(b"\n") for part in it) + first.count(b"\n")
+    assert n == 400_001  # header + one line per sample
+
+
+def test_problem_over_the_socket(server):
+    r = httpx.post(f"{server}/v1/simulations", content=b'{"version": 1, "duration_s": NaN}', timeout=10.0)
+    assert r.status_code == 422 and r.headers["content-type"] == "application/problem+json"
+    assert r.json()["pointer"] == "/duration_s"
+    r = httpx.post(f"{server}/v1/simulations", json={**SCENARIO, "duration_s": 1000.0}, timeout=10.0)
+    assert r.status_code == 413
+    metrics = httpx.get(f"{server}/metrics", timeout=5.0).text
+    assert 'route="/v1/simulations",method="POST",status="413"' in metrics
+    samples = [ln for ln in metrics.splitlines() if ln.startswith("imutwin_samples_generated_total ")]
+    assert float(samples[0].split()[1]) > 0
+    assert json.loads(httpx.get(f"{server}/readyz", timeout=5.0).text)["status"] == "ready"
