@@ -14,6 +14,7 @@ from typing import Any
 
 from service.convert import ConvertedScenario, parse_scenario, scenario_to_config, start_simulation
 from service.formats import MEDIA_TYPES, Encoder, Format, encoder_for
+from service.prefetch import Prefetch
 from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from sim_core import MODEL_VERSION
@@ -84,7 +85,7 @@ def prepare_batch(
         raise scenario_problem(exc) from None
     except ValueError as exc:
         raise scenario_problem(ScenarioError("", str(exc))) from None
-    blocks = itertools.chain([] if first is None else [first], sim.blocks())
+    blocks = Prefetch(itertools.chain([] if first is None else [first], sim.blocks()))
     enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
     return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n)
 

@@ -132,6 +132,13 @@ def output_spec(output: Any, *, chip: bool) -> OutputSpec:
 
 # ----------------------------------------------------------------------------- encoders
 
+def _close(blocks: Iterable[SampleBlock]) -> None:
+    """Stop a block producer early (a client that went away)."""
+    close = getattr(blocks, "close", None)
+    if callable(close):
+        close()
+
+
 def _matrix(block: SampleBlock, cols: tuple[Column, ...], dtype: str) -> NDArray[Any]:
     """(n, k) C-ordered matrix of the columns for one block."""
     out = np.empty((block.n, len(cols)), dtype=dtype)
@@ -169,19 +176,22 @@ class Encoder:
         self, blocks: Iterable[SampleBlock], on_block: Callable[[int], None] | None = None
     ) -> Iterator[bytes]:
         """Encoded chunks of about 256 KiB (never more than one block past that)."""
-        parts: list[bytes] = [self.head()]
-        size = len(parts[0])
-        for b in blocks:
-            chunk = self.block(b)
-            if on_block is not None:
-                on_block(b.n)
-            parts.append(chunk)
-            size += len(chunk)
-            if size >= _CHUNK_BYTES:
-                yield b"".join(parts)
-                parts, size = [], 0
-        parts.append(self.tail())
-        yield b"".join(parts)
+        try:
+            parts: list[bytes] = [self.head()]
+            size = len(parts[0])
+            for b in blocks:
+                chunk = self.block(b)
+                if on_block is not None:
+                    on_block(b.n)
+                parts.append(chunk)
+                size += len(chunk)
+                if size >= _CHUNK_BYTES:
+                    yield b"".join(parts)
+                    parts, size = [], 0
+            parts.append(self.tail())
+            yield b"".join(parts)
+        finally:
+            _close(blocks)
 
 
 class CsvEncoder(Encoder):
@@ -248,6 +258,14 @@ class JsonEncoder(Encoder):
 
     def stream(
         self, blocks: Iterable[SampleBlock], on_block: Callable[[int], None] | None = None
+    ) -> Iterator[bytes]:
+        try:
+            yield from self._stream(blocks, on_block)
+        finally:
+            _close(blocks)
+
+    def _stream(
+        self, blocks: Iterable[SampleBlock], on_block: Callable[[int], None] | None
     ) -> Iterator[bytes]:
         fl, it = self.spec.float_columns, self.spec.int_columns
         n = self.n_samples
