@@ -64,6 +64,7 @@ def prepare_batch(
     fmt: Format,
     *,
     max_samples: int | None,
+    max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
 ) -> Batch:
     """Convert, check the sample limit, start the simulation and compute its first block
@@ -78,6 +79,16 @@ def prepare_batch(
             [FieldError(detail=f"{n} samples > {max_samples}", pointer="/duration_s",
                         code="too_many_samples")],
             extra={"n_samples": n, "max_samples_per_batch": max_samples})
+    held = n * conv.output.numpy_dtype().itemsize
+    if fmt == "json" and max_json_bytes is not None and held > max_json_bytes:
+        raise ProblemError(
+            413, "batch-too-large",
+            f"columnar JSON holds the whole batch in memory: {held} bytes of arrays for {n} samples, "
+            f"this server allows {max_json_bytes}; ask for NPY, CSV or NDJSON (they stream), "
+            "fewer output fields, or a shorter batch",
+            [FieldError(detail=f"{held} bytes > {max_json_bytes}", pointer="/duration_s",
+                        code="too_many_samples")],
+            extra={"n_samples": n, "json_bytes": held, "max_json_batch_bytes": max_json_bytes})
     try:
         sim = start_simulation(conv)
         first = sim.read_block()
@@ -91,9 +102,15 @@ def prepare_batch(
 
 
 def parse_and_prepare(
-    body: bytes, fmt: Format, *, max_samples: int | None, on_samples: Callable[[int], None] | None = None
+    body: bytes,
+    fmt: Format,
+    *,
+    max_samples: int | None,
+    max_json_bytes: int | None = None,
+    on_samples: Callable[[int], None] | None = None,
 ) -> Batch:
-    return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, on_samples=on_samples)
+    return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, max_json_bytes=max_json_bytes,
+                         on_samples=on_samples)
 
 
 __all__ = ["MEDIA_TYPES", "Batch", "batch_meta", "convert", "parse_and_prepare", "prepare_batch"]

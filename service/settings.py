@@ -29,6 +29,10 @@ class Settings(BaseSettings):
     max_samples_per_batch: int = Field(
         default=4_000_000, ge=1, le=1_000_000_000,
         description="largest batch (output samples) POST /v1/simulations accepts; more is a 413")
+    max_json_batch_bytes: int = Field(
+        default=256 * 1024 * 1024, ge=1024, le=64 * 1024**3,
+        description="columnar JSON gathers the batch's columns in memory first: at most this many bytes "
+                    "of arrays (8 per value, 2 per count); more is a 413 (CSV, NDJSON and NPY stream)")
     max_streams: int = Field(
         default=8, ge=1, le=10_000, description="concurrent sample streams; more is a 429")
     max_devices: int = Field(default=8, ge=1, le=10_000, description="concurrent emulated devices")

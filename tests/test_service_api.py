@@ -407,3 +407,12 @@ def test_chip_fast_path_matches_core_and_is_refused_where_noise_correlates(clien
                                                                "chip": {"dlpf_cfg": 6,
                                                                         "smplrt_div": 0}}}).json()
     assert p["status"] == 422 and p["pointer"] == "/sensor/sampling" and "correlate" in p["detail"]
+
+
+def test_json_batch_over_the_memory_budget_is_413_while_streaming_formats_pass():
+    with make_client(max_json_batch_bytes=4096) as c:  # 150 samples x 190 bytes > 4096
+        r = c.post("/v1/simulations", json=SCENARIO)
+        assert r.status_code == 413
+        body = r.json()
+        assert body["json_bytes"] == 150 * (8 * 22 + 2 * 7) and "NPY" in body["detail"]  # 22 floats, 7 counts
+        assert c.post("/v1/simulations?format=npy", json=SCENARIO).status_code == 200

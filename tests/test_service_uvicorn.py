@@ -118,3 +118,24 @@ def test_problem_over_the_socket(server):
     samples = [ln for ln in metrics.splitlines() if ln.startswith("imutwin_samples_generated_total ")]
     assert float(samples[0].split()[1]) > 0
     assert json.loads(httpx.get(f"{server}/readyz", timeout=5.0).text)["status"] == "ready"
+
+
+def _samples_generated(server: str) -> float:
+    text = httpx.get(f"{server}/metrics", timeout=5.0).text
+    return float(next(ln for ln in text.splitlines()
+                      if ln.startswith("imutwin_samples_generated_total ")).split()[1])
+
+
+def test_a_client_that_goes_away_stops_the_generation(server):
+    doc = {**SCENARIO, "duration_s": 480.0}  # 480 k samples: several seconds if nobody stops it
+    before = _samples_generated(server)
+    with httpx.Client(timeout=60.0) as client, client.stream(
+            "POST", f"{server}/v1/simulations?format=csv", json=doc) as r:
+        next(r.iter_raw())
+    # the connection is closed here, long before the end of the batch
+    time.sleep(1.0)
+    a = _samples_generated(server)
+    time.sleep(1.0)
+    b = _samples_generated(server)
+    assert b == a, "blocks are still being generated for a client that left"
+    assert a - before < 480_000
