@@ -27,8 +27,8 @@ from service.schemas.scenario import Scenario
 from sim_core import motion as core_motion
 from sim_core import profiles as core_profiles
 from sim_core import temperature as core_temp
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings
-from sim_core.chip.spec import MPU6050
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings, OdrChain
+from sim_core.chip.spec import MPU6050, chip_spec
 from sim_core.edge import ACCEL_FIELDS, DEG, GYRO_FIELDS
 from sim_core.environment import STANDARD_GRAVITY_M_S2, Environment
 from sim_core.ideal import Mounting
@@ -315,8 +315,20 @@ def _sampler(doc: Scenario, chip: str) -> Sampler:
         with at("/sensor/ideal_rate_hz"):
             return IdealSampling(fs_hz=s.ideal_rate_hz)
     if chip != "mpu6050":
-        raise ScenarioError("/sensor/preset", f"the digital chain of chip {chip!r} is not emulated in "
-                                              "scenario version 1; use sampling 'ideal'")
+        assert s.odr is not None  # the document's validator insists
+        spec = chip_spec(chip)
+        codes = {}
+        for name, ranges, value in (("gyro_range_dps", spec.gyro_ranges_dps, s.odr.gyro_range_dps),
+                                    ("accel_range_g", spec.accel_ranges_g, s.odr.accel_range_g)):
+            found = [code for code, r in ranges.items() if r == value]
+            if not found:
+                have = ", ".join(f"{r:g}" for r in sorted(ranges.values()))
+                raise ScenarioError(f"/sensor/odr/{name}",
+                                    f"{spec.title} has no range {value:g}; it has {have}")
+            codes[name] = found[0]
+        with at("/sensor/odr", fields=("odr_hz", "clock_error_ppm")):
+            return OdrChain(spec=spec, odr_hz=s.odr.odr_hz, gyro_range_code=codes["gyro_range_dps"],
+                            accel_range_code=codes["accel_range_g"], clock_error_ppm=s.odr.clock_error_ppm)
     c = s.chip or doc_models.ChipSettings()
     with at("/sensor/chip"):
         settings = Mpu6050Settings(fs_sel=c.fs_sel, afs_sel=c.afs_sel, dlpf_cfg=c.dlpf_cfg,

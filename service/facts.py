@@ -23,7 +23,7 @@ from service.convert import ConvertedScenario
 from service.schemas.responses import ColumnInfo, NoiseRmsInfo, ScenarioFactsInfo
 from sim_core import MODEL_VERSION
 from sim_core.chip import dlpf
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, OdrChain
 from sim_core.edge import DEG
 from sim_core.environment import STANDARD_GRAVITY_M_S2
 
@@ -65,6 +65,17 @@ def scenario_facts(conv: ConvertedScenario, *, sampling: str, max_samples: int) 
             "accel_lsb_per_g": s.spec.accel_lsb(s.settings.afs_sel),
             "dlpf_gyro_bandwidth_hz": gds.bandwidth_hz, "dlpf_accel_bandwidth_hz": ads.bandwidth_hz,
             "dlpf_gyro_delay_s": gds.delay_s, "dlpf_accel_delay_s": ads.delay_s,
+        }
+    elif isinstance(s, OdrChain):  # its filters are not emulated: white up to Nyquist, then its ADC
+        g_enbw = a_enbw = s.gyro_rate_hz / 2.0
+        g_lsb = DEG / s.spec.gyro_lsb(s.gyro_range_code)
+        a_lsb = STANDARD_GRAVITY_M_S2 / s.spec.accel_lsb(s.accel_range_code)
+        g_q, a_q = g_lsb**2 / 12.0, a_lsb**2 / 12.0
+        chip = {
+            "gyro_range_dps": s.spec.gyro_ranges_dps[s.gyro_range_code],
+            "accel_range_g": s.spec.accel_ranges_g[s.accel_range_code],
+            "gyro_lsb_per_dps": s.spec.gyro_lsb(s.gyro_range_code),
+            "accel_lsb_per_g": s.spec.accel_lsb(s.accel_range_code),
         }
     else:
         g_enbw = a_enbw = s.gyro_rate_hz / 2.0

@@ -416,3 +416,30 @@ def test_json_batch_over_the_memory_budget_is_413_while_streaming_formats_pass()
         body = r.json()
         assert body["json_bytes"] == 150 * (8 * 22 + 2 * 7) and "NPY" in body["detail"]  # 22 floats, 7 counts
         assert c.post("/v1/simulations?format=npy", json=SCENARIO).status_code == 200
+
+
+def test_other_chips_sample_at_their_odr_with_their_ranges(client):
+    doc = {"version": 1, "duration_s": 0.5, "seed": 4,
+           "sensor": {"preset": "icm42688p", "odr": {"odr_hz": 400.0, "gyro_range_dps": 500,
+                                                     "accel_range_g": 4}},
+           "output": {"fields": ["si", "counts", "temperature"]}}
+    r = client.post("/v1/simulations?format=npy", json=doc)
+    assert r.status_code == 200, r.text
+    got = decode("npy", r.content)
+    assert len(got["t_s"]) == 200
+    assert_columns_match(got, expected_columns(core_batch(doc)))
+    # +1 g on Z at +/-4 g: 8192 LSB/g (ICM-42688-P), to the noise
+    assert abs(np.median(got["accel_z_counts"]) - 8192) < 40
+    f = client.post("/v1/scenarios/validate", json=doc).json()["facts"]
+    assert f["gyro_range_dps"] == 500.0 and f["gyro_lsb_per_dps"] == 65.6 and f["output_rate_hz"] == 400.0
+    assert f["noise_rms"]["gyro_dps"][0] == pytest.approx(
+        math.sqrt(0.0028**2 * 200.0 + (1 / 65.6) ** 2 / 12), rel=1e-9)
+    for sensor, pointer in (({"preset": "icm42688p"}, "/sensor"),
+                            ({"preset": "icm42688p", "chip": {}}, "/sensor"),
+                            ({"preset": "icm42688p", "sampling": "chip_fast", "odr": {"odr_hz": 100.0}},
+                             "/sensor"),
+                            ({"preset": "mpu6050", "odr": {"odr_hz": 100.0}}, "/sensor"),
+                            ({"preset": "bmi160", "odr": {"odr_hz": 100.0, "gyro_range_dps": 300}},
+                             "/sensor/odr/gyro_range_dps")):
+        p = client.post("/v1/simulations", json={**doc, "sensor": sensor}).json()
+        assert p["status"] == 422 and p["pointer"] == pointer, p

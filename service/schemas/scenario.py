@@ -20,7 +20,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core.edge import ACCEL_FIELDS, GYRO_FIELDS
-from sim_core.presets import preset_names
+from sim_core.presets import load_preset, preset_names
 from sim_core.recordings import PACKAGED
 from sim_core.simulation import MAX_SEED
 
@@ -136,6 +136,16 @@ class ChipSettings(Strict):
                                    description="the chip's clock error; samples keep their nominal times")
 
 
+class OdrSettings(Strict):
+    """Another chip's output (its internal filters are not emulated): ideal sampling at its
+    output data rate, then its ADC at the full-scale ranges chosen here."""
+
+    odr_hz: Frequency = Field(description="output data rate")
+    gyro_range_dps: float = Field(default=250.0, gt=0, description="full-scale range, one of the chip's")
+    accel_range_g: float = Field(default=2.0, gt=0, description="full-scale range, one of the chip's")
+    clock_error_ppm: float = Field(default=0.0, ge=-50_000, le=50_000)
+
+
 class Sensor(Strict):
     """Which sensor: a preset, one drawn unit of it, overrides, and how it is sampled."""
 
@@ -154,6 +164,9 @@ class Sensor(Strict):
                     "ideal_rate_hz")
     chip: ChipSettings | None = Field(default=None, description="register settings (the chip samplings)")
     ideal_rate_hz: Frequency | None = Field(default=None, description="sample rate (sampling 'ideal' only)")
+    odr: OdrSettings | None = Field(
+        default=None,
+        description="output rate and ranges of a chip other than the MPU-6050 (sampling 'chip')")
 
     @field_validator("preset")
     @classmethod
@@ -165,16 +178,28 @@ class Sensor(Strict):
 
     @model_validator(mode="after")
     def _sampling_fields(self) -> Sensor:
+        chip = load_preset(self.preset).chip
         if self.sampling == "ideal":
-            if self.chip is not None:
-                raise ValueError("chip settings apply to sampling 'chip' or 'chip_fast' only")
+            if self.chip is not None or self.odr is not None:
+                raise ValueError("chip and odr settings apply to the chip samplings only")
             if self.ideal_rate_hz is None:
                 raise ValueError("sampling 'ideal' needs ideal_rate_hz")
-        else:
-            if self.ideal_rate_hz is not None:
-                raise ValueError("ideal_rate_hz applies to sampling 'ideal' only")
+            return self
+        if self.ideal_rate_hz is not None:
+            raise ValueError("ideal_rate_hz applies to sampling 'ideal' only")
+        if chip == "mpu6050":
+            if self.odr is not None:
+                raise ValueError("odr applies to chips other than the MPU-6050; set its registers in chip")
             if self.chip is None:
                 self.chip = ChipSettings()
+            return self
+        if self.chip is not None:
+            raise ValueError(f"chip holds MPU-6050 registers; preset {self.preset!r} is a {chip}: use odr")
+        if self.sampling == "chip_fast":
+            raise ValueError("sampling 'chip_fast' is the MPU-6050's fast path; use 'chip' with odr")
+        if self.odr is None:
+            raise ValueError(f"preset {self.preset!r} is a {chip}: sampling 'chip' needs odr "
+                             "(odr_hz and the ranges)")
         return self
 
 
