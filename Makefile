@@ -25,6 +25,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_service.py
 
 openapi: $(STAMP)
 	$(VENV)/bin/imutwin openapi -o openapi/openapi.json

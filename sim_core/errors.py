@@ -58,6 +58,12 @@ def _validate_vectors(
             object.__setattr__(obj, f.name, check_vec(f.name, value, n))
 
 
+def _non_negative(obj: Any, name: str) -> None:
+    v = getattr(obj, name)
+    if any(x < 0 for x in v):
+        raise ValueError(f"{name} is a standard deviation and must be >= 0, got {v}")
+
+
 @dataclass(frozen=True, kw_only=True)
 class AccelErrors:
     """Accelerometer error terms (SI). Misalignment angles are Kholopov's ``alpha_yz,
@@ -73,6 +79,7 @@ class AccelErrors:
 
     def __post_init__(self) -> None:
         _validate_vectors(self)
+        _non_negative(self, "turn_on_bias_sigma_m_s2")
 
     def t_inverse(self) -> Array:
         """``inv(T_a)`` with ``T_a = [[1, -a_yz, a_zy], [0, 1, -a_zx], [0, 0, 1]]``."""
@@ -105,6 +112,7 @@ class GyroErrors:
             matrices=("g_sensitivity_rad_s_per_m_s2",),
             sizes={"nonorthogonality_rad": 6},
         )
+        _non_negative(self, "turn_on_bias_sigma_rad_s")
 
     def n_matrix(self) -> Array:
         """Kholopov's non-orthogonality matrix N (rows are unit vectors)."""

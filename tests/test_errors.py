@@ -69,3 +69,10 @@ def test_validation_names_the_field():
         GyroErrors(nonorthogonality_rad=(0.0, 0.0, 0.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="g_sensitivity"):
         GyroErrors(g_sensitivity_rad_s_per_m_s2=((0, 0, 0),))  # type: ignore[arg-type]
+
+
+def test_turn_on_bias_sigma_must_be_non_negative():
+    with pytest.raises(ValueError, match="turn_on_bias_sigma_rad_s is a standard deviation"):
+        GyroErrors(turn_on_bias_sigma_rad_s=(-1e-3, 0, 0))
+    with pytest.raises(ValueError, match="turn_on_bias_sigma_m_s2"):
+        AccelErrors(turn_on_bias_sigma_m_s2=(0, -1.0, 0))

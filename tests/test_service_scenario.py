@@ -42,9 +42,6 @@ def client():
 
 # ------------------------------------------------------------------ the edge table
 
-STRICTER = {"turn_on_bias_sigma_dps", "turn_on_bias_sigma_mg"}
-
-
 def _value(shape: tuple[int, ...], x: float) -> Any:
     if shape == ():
         return x
@@ -76,11 +73,6 @@ def test_override_models_are_the_edge_table(model, table, sensor):
                 core_ok = True
             except ValueError:
                 core_ok = False
-            if name in STRICTER and x < 0:
-                # a sigma below zero means nothing; the core takes it (it scales a symmetric
-                # draw), the document refuses it
-                assert core_ok and not model_ok, name
-                continue
             assert model_ok == core_ok, (name, x, model_ok, core_ok)
 
 
