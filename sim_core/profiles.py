@@ -202,7 +202,12 @@ class Profile:
         d2 = np.zeros(t.shape)
         if not self.segments:
             return val, d1, d2
-        if len(self.segments) == 1 and tb["kind"][0] == _SINE and math.isinf(self.duration_s):
+        single = len(self.segments) == 1 and math.isinf(self.duration_s)
+        if single and tb["kind"][0] == _SLOPE and t.size and float(t.min()) >= 0.0:
+            # the paper's constant-rate law: one endless slope, no segment lookup
+            slope = float(tb["slope"][0])
+            return self.initial + slope * t, np.full(t.shape, slope), d2
+        if single and tb["kind"][0] == _SINE:
             # the common vibration / oscillation case: no segment lookup
             amp, om = tb["amp"][0], tb["omega"][0]
             if t.size and float(t.min()) >= 0.0:  # the simulation's grid: no masking needed
