@@ -18,11 +18,12 @@ from starlette.middleware.cors import CORSMiddleware
 
 from service.metrics import MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
-from service.routes import health, presets, scenarios, simulations
+from service.routes import health, presets, scenarios, simulations, streams
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
 from service.state import ServiceState
+from service.ws.engine import StreamEngine
 from sim_core import MODEL_VERSION
 
 log = logging.getLogger("imutwin")
@@ -119,7 +120,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan)
     app.state.imutwin = state
-    for r in (simulations.router, scenarios.router, presets.router, health.router):
+    app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
+    for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)

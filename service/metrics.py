@@ -7,7 +7,10 @@ every update takes a lock. Series:
 * ``imutwin_samples_generated_total`` - output samples produced, every path;
 * ``imutwin_active_streams`` - open sample streams (fed by the WebSocket side);
 * ``imutwin_stream_lateness_seconds`` - how late stream messages leave against the
-  simulated clock (histogram, fed by the WebSocket side).
+  simulated clock (histogram, fed by the WebSocket side);
+* ``imutwin_stream_samples_skipped_total`` - samples real-time streams skipped because
+  their client fell a whole queue behind (policy 'skip');
+* ``imutwin_active_devices`` - open register-level device sessions.
 """
 
 from __future__ import annotations
@@ -136,10 +139,14 @@ class Metrics:
         self.stream_lateness = Histogram(
             "imutwin_stream_lateness_seconds", "Lateness of stream messages against the simulated clock",
             (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5))
+        self.stream_skipped = Counter("imutwin_stream_samples_skipped_total",
+                                      "Samples real-time streams skipped for clients that fell behind")
+        self.active_devices = Gauge("imutwin_active_devices", "Open register-level device sessions")
 
     def render(self) -> str:
         lines: list[str] = []
-        for m in (self.requests, self.samples, self.active_streams, self.stream_lateness):
+        for m in (self.requests, self.samples, self.active_streams, self.stream_lateness,
+                  self.stream_skipped, self.active_devices):
             lines += m.render()
         return "\n".join(lines) + "\n"
 

@@ -1,0 +1,36 @@
+"""``/v1/streams`` (WebSocket): a scenario's samples in frames, paced in real time (or N
+times it), or as fast as the client reads. Protocol: openapi/asyncapi.yaml, docs/websocket.md."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from starlette.websockets import WebSocket
+
+from service.problems import ProblemError
+from service.state import get_state
+from service.ws.common import origin_problem, refuse
+from service.ws.engine import StreamEngine
+from service.ws.stream_session import serve_stream
+
+router = APIRouter(tags=["streams"])
+
+
+@router.websocket("/v1/streams")
+async def stream_socket(websocket: WebSocket) -> None:
+    state = get_state(websocket)
+    engine: StreamEngine = websocket.app.state.stream_engine
+    await websocket.receive()  # websocket.connect: the handshake request, not yet answered
+    problem = origin_problem(websocket, state.settings)
+    if problem is None:
+        try:
+            state.streams.acquire()
+        except ProblemError as exc:
+            problem = exc
+    if problem is not None:
+        await refuse(websocket, problem)
+        return
+    try:
+        await websocket.accept()
+        await serve_stream(websocket, state.settings, state.metrics, engine)
+    finally:
+        state.streams.release()

@@ -1,0 +1,144 @@
+"""What every WebSocket endpoint shares: close codes, handshake checks, message limits and
+the ``error`` message.
+
+Before ``accept`` (STYLE.md: validate before accept) an endpoint checks what the handshake
+carries - the path, the ``Origin`` and a free slot - and refuses with an HTTP problem
+response (RFC 9457; the WebSocket Denial Response extension, which uvicorn offers) so a
+client sees the status and the reason. After ``accept`` a bad message is answered with one
+``{"type": "error", "problem": {...}}`` text message (the same problem details as the REST
+API, pointers into the message) and a close with a named code and the detail as reason.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+from urllib.parse import urlsplit
+
+import orjson
+from starlette import status
+from starlette.responses import JSONResponse
+from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
+
+from service.convert import parse_json
+from service.problems import PROBLEM_JSON, ProblemError
+from service.settings import Settings
+
+NORMAL = status.WS_1000_NORMAL_CLOSURE
+GOING_AWAY = status.WS_1001_GOING_AWAY
+POLICY = status.WS_1008_POLICY_VIOLATION
+TOO_BIG = status.WS_1009_MESSAGE_TOO_BIG
+INTERNAL = status.WS_1011_INTERNAL_ERROR
+MAX_REASON_BYTES = 123  # RFC 6455 5.5: a control frame's payload is at most 125 bytes
+CONTROL_MESSAGE_BYTES = 4096  # after the first message, client messages are small
+
+
+class Gone(Exception):
+    """The client disconnected (normal; nothing more can be sent)."""
+
+
+class CloseRequest(Exception):
+    """End the session: an optional error message, then a close with ``code`` and ``reason``."""
+
+    def __init__(self, code: int, reason: str, problem: ProblemError | None = None) -> None:
+        super().__init__(reason)
+        self.code = code
+        self.reason = reason
+        self.problem = problem
+
+    @classmethod
+    def from_problem(cls, problem: ProblemError, code: int = POLICY) -> CloseRequest:
+        return cls(code, problem.detail, problem)
+
+
+def close_reason(text: str) -> str:
+    """``text`` cut to the 123 UTF-8 bytes a close reason may have."""
+    raw = text.encode()
+    if len(raw) <= MAX_REASON_BYTES:
+        return text
+    return raw[:MAX_REASON_BYTES - 3].decode(errors="ignore") + "..."
+
+
+def origin_problem(websocket: WebSocket, settings: Settings) -> ProblemError | None:
+    """Browsers send ``Origin``; a page may connect if it is the service's own origin or one
+    of ``cors_origins`` (``*``: any). Clients without ``Origin`` (not browsers) may connect."""
+    origin = websocket.headers.get("origin")
+    if origin is None:
+        return None
+    allowed = settings.cors_origins
+    if "*" in allowed or origin.rstrip("/") in allowed:
+        return None
+    host = websocket.headers.get("host", "")
+    if origin != "null" and urlsplit(origin).netloc == host:
+        return None
+    return ProblemError(403, "origin-not-allowed",
+                        f"pages from {origin} may not connect; allowed: the service's own origin"
+                        + (f" and {', '.join(allowed)}" if allowed else "")
+                        + " (setting IMUTWIN_CORS_ORIGINS)")
+
+
+async def refuse(websocket: WebSocket, problem: ProblemError) -> None:
+    """Refuse the handshake with an HTTP problem response (a plain 403 if the server cannot
+    send a response body)."""
+    if "websocket.http.response" in websocket.scope.get("extensions", {}):
+        body = problem.body(instance=websocket.url.path)
+        await websocket.send_denial_response(JSONResponse(body, status_code=problem.status,
+                                                          media_type=PROBLEM_JSON,
+                                                          headers=problem.headers or None))
+    else:  # pragma: no cover - uvicorn supports the extension
+        await websocket.close(POLICY)
+
+
+def error_message(problem: ProblemError, path: str) -> str:
+    return orjson.dumps({"type": "error", "problem": problem.body(instance=path)}).decode()
+
+
+async def close_with(websocket: WebSocket, req: CloseRequest) -> None:
+    """Send the error message (if any) and close; a client already gone is fine."""
+    if websocket.application_state != WebSocketState.CONNECTED:
+        return
+    try:
+        if req.problem is not None:
+            await websocket.send_text(error_message(req.problem, websocket.url.path))
+        await websocket.close(req.code, close_reason(req.reason))
+    except (OSError, RuntimeError, WebSocketDisconnect):  # pragma: no cover - the peer went meanwhile
+        pass
+
+
+def _size(message: str | bytes) -> int:
+    if isinstance(message, bytes):
+        return len(message)
+    return len(message) if len(message) * 4 <= CONTROL_MESSAGE_BYTES else len(message.encode())
+
+
+async def receive(websocket: WebSocket, max_bytes: int) -> str | bytes:
+    """The next message (text as ``str``, binary as ``bytes``); :class:`Gone` on disconnect,
+    a 1009 :class:`CloseRequest` above ``max_bytes``."""
+    msg = await websocket.receive()
+    if msg["type"] == "websocket.disconnect":
+        raise Gone()
+    data: str | bytes | None = msg.get("text")
+    if data is None:
+        data = msg.get("bytes") or b""
+    size = _size(data)
+    if size > max_bytes:
+        raise CloseRequest(TOO_BIG, f"a message of {size} bytes; this endpoint accepts at most "
+                                    f"{max_bytes} here",
+                           ProblemError(413, "message-too-large",
+                                        f"a message of {size} bytes; at most {max_bytes} accepted here"))
+    return data
+
+
+def parse_object(text: str | bytes, what: str) -> dict[str, Any]:
+    """A JSON object (or a 1008 CloseRequest naming ``what`` was expected)."""
+    if isinstance(text, bytes):
+        raise CloseRequest.from_problem(ProblemError(400, "malformed-message",
+                                                     f"{what} must be a JSON text message, not binary"))
+    try:
+        doc = parse_json(text)
+    except ProblemError as exc:
+        problem = ProblemError(400, "malformed-json", f"{what}: {exc.detail}")
+        raise CloseRequest.from_problem(problem) from None
+    if not isinstance(doc, dict):
+        problem = ProblemError(400, "malformed-message", f"{what} must be a JSON object")
+        raise CloseRequest.from_problem(problem)
+    return doc

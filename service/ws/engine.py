@@ -1,0 +1,567 @@
+"""Sample streams: block generation shared by every stream, and a paced sender per stream.
+
+Generation and sending are separate. A stream's :class:`FrameSource` reads whole generation
+blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the blocks the
+batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
+columns it sends (:class:`~service.ws.frames.ColumnBuffer`) and encodes frames from them.
+All of that runs in **one** worker thread per app (an ``anyio`` capacity limiter of 1): the
+:class:`StreamEngine`'s pump collects, each round, every stream whose queue is half empty,
+tops them all up in one thread call, and spends what is left of a small time budget on
+generating next blocks ahead of need (most urgent first). A single generator thread keeps
+the event loop's share of the GIL predictable; numpy does the arithmetic per block.
+
+Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
+fills it past that, so a client that reads slowly holds at most a queue of frames, one
+column buffer and the transport's write buffer. The sender (one coroutine per connection)
+sends frame ``k`` at its deadline ``t0 + paused + (first_sample + n) / (rate * speed)``
+on the loop's monotonic clock, computed from the stream's start each time (sleeps never
+accumulate drift). A real-time stream that falls ``max_lag_s`` behind (the queue's span)
+applies its policy: ``skip`` drops the frames already due (a ``gap`` message names them)
+and carries on with the current one; ``close`` ends the stream with 1008.
+
+When to generate ahead: a stream's next block is wanted once it has less data left than
+``lead_s`` of its wall-clock consumption, ``lead_s`` being twice the time the generator
+needs to make one block for every open stream (measured), at least ``MIN_LEAD_S``. Streams
+started together run out of a block together; the lead lets one thread serve them all.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import anyio
+import anyio.to_thread
+import orjson
+
+from service.convert import ConvertedScenario
+from service.metrics import Metrics
+from service.problems import ProblemError
+from service.ws.common import POLICY, CloseRequest
+from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
+from service.ws.messages import StreamOptions
+from sim_core.simulation import Simulation
+
+log = logging.getLogger("imutwin.streams")
+
+MIN_LEAD_S = 2.0
+MAX_LEAD_S = 120.0
+WORK_BUDGET_S = 0.02  # block generation per pump round beyond what a frame needs now
+PUMP_TICK_S = 0.05  # the pump looks for work at least this often
+MIN_LAG_S = 0.1  # a real-time stream may fall at least this far behind before its policy applies
+
+
+# ----------------------------------------------------------------------------- generation
+
+class FrameSource:
+    """The generation side of one stream: simulation blocks -> wire columns -> frames.
+
+    Used by one thread at a time (the engine's worker, or the start job before that).
+    """
+
+    def __init__(self, sim: Simulation, columns: Sequence[WireColumn], fmt: FrameFormat,
+                 samples_per_frame: int, on_samples: Callable[[float], None]) -> None:
+        self.sim = sim
+        self.buffer = ColumnBuffer(columns)
+        self.names = self.buffer.names()
+        self.fmt = fmt
+        self.frame_samples = samples_per_frame
+        self.n_samples = sim.n_samples
+        self.n_frames = math.ceil(self.n_samples / samples_per_frame)
+        self.mask = (1 << len(columns)) - 1
+        self.next_seq = 0
+        self.block_seconds = 0.0  # wall time of the last generated block (for the engine's lead)
+        self._on_samples = on_samples
+
+    @property
+    def exhausted(self) -> bool:
+        return self.next_seq >= self.n_frames
+
+    @property
+    def generated_all(self) -> bool:
+        return self.sim.done
+
+    def rows_ahead(self) -> int:
+        return self.buffer.rows
+
+    def generate(self) -> bool:
+        """Append the next generation block; False when the simulation is over."""
+        t = time.perf_counter()
+        block = self.sim.read_block()
+        if block is None:
+            return False
+        self.buffer.append(block)
+        self._on_samples(block.n)
+        self.block_seconds = time.perf_counter() - t
+        return True
+
+    def _rows(self, need: int) -> None:
+        while self.buffer.rows < need:
+            if not self.generate():  # pragma: no cover - n_frames follows n_samples
+                raise RuntimeError(f"the simulation ended {need - self.buffer.rows} samples early")
+
+    def produce(self, max_frames: int, skip_until: int) -> list[Frame]:
+        """Up to ``max_frames`` next frames; frames numbered below ``skip_until`` are passed
+        over (their samples computed, not encoded) and do not count."""
+        out: list[Frame] = []
+        f = self.frame_samples
+        while len(out) < max_frames and not self.exhausted:
+            seq = self.next_seq
+            first = seq * f
+            n = min(f, self.n_samples - first)
+            self._rows(n)
+            self.next_seq += 1
+            if seq < skip_until:
+                self.buffer.skip(n)
+                continue
+            parts = self.buffer.take(n)
+            last = self.next_seq == self.n_frames
+            payload: bytes | str
+            if self.fmt == "binary":
+                payload = encode_binary(seq, first, parts, n, last, self.mask)
+            else:
+                payload = encode_json(seq, first, parts, self.names, n, last)
+            out.append(Frame(seq, first, n, payload))
+        return out
+
+
+# ------------------------------------------------------------------------------ statistics
+
+class LatenessStats:
+    """Counts of lateness in log-spaced bins (20 per decade, 0.1 ms .. 10 s): p50/p99 to 12 %."""
+
+    EDGES = [1e-4 * 10 ** (i / 20) for i in range(101)]
+
+    def __init__(self) -> None:
+        self.counts = [0] * (len(self.EDGES) + 1)
+        self.n = 0
+        self.max = 0.0
+
+    def observe(self, x: float) -> None:
+        self.counts[bisect.bisect_left(self.EDGES, x)] += 1
+        self.n += 1
+        self.max = max(self.max, x)
+
+    def quantile(self, q: float) -> float:
+        if not self.n:
+            return 0.0
+        target, acc = q * self.n, 0
+        for i, c in enumerate(self.counts):
+            acc += c
+            if acc >= target:
+                return self.EDGES[i] if i < len(self.EDGES) else self.max
+        return self.max  # pragma: no cover
+
+    def summary(self) -> dict[str, float] | None:
+        if not self.n:
+            return None
+        return {"p50": round(self.quantile(0.5), 6), "p99": round(self.quantile(0.99), 6),
+                "max": round(self.max, 6)}
+
+
+# ---------------------------------------------------------------------------------- stream
+
+@dataclass(frozen=True)
+class StreamPlan:
+    """What the start message decided (derived, validated)."""
+
+    stream_id: str
+    converted: ConvertedScenario
+    options: StreamOptions
+    columns: tuple[WireColumn, ...]
+    n_samples: int
+    rate_hz: float
+    n_frames: int
+    queue_frames: int
+    frame_bytes: int  # estimate
+
+    @property
+    def realtime(self) -> bool:
+        return self.options.pace == "realtime"
+
+    @property
+    def speed(self) -> float:
+        return self.options.speed if self.realtime else 1.0
+
+    @property
+    def frame_period_s(self) -> float:
+        """Stream time per full frame."""
+        return self.options.samples_per_frame / self.rate_hz
+
+    @property
+    def frame_interval_s(self) -> float:
+        """Wall time between full frames (real-time pace)."""
+        return self.frame_period_s / self.speed
+
+    @property
+    def max_lag_s(self) -> float:
+        return max(MIN_LAG_S, self.queue_frames * self.frame_interval_s)
+
+
+class StopStream(Exception):
+    """Raised in the sender to end the stream with a close request (see ``closing``)."""
+
+
+SendFn = Callable[[str | bytes], Awaitable[None]]
+
+
+class Stream:
+    """The loop side of one stream: the bounded queue, the control state, the sender."""
+
+    def __init__(self, plan: StreamPlan, source: FrameSource, send: SendFn, metrics: Metrics,
+                 wake_engine: Callable[[], None]) -> None:
+        self.plan = plan
+        self.source = source
+        self.capacity = plan.queue_frames
+        self.queue: deque[Frame] = deque()
+        self._send_raw = send
+        self._metrics = metrics
+        self._wake_engine = wake_engine
+        self._loop = asyncio.get_running_loop()
+        self._lock = asyncio.Lock()
+        self._waiter: asyncio.Future[None] | None = None
+        # worker <-> loop (plain attributes: ints and bools are read whole)
+        self.in_flight = False
+        self.skip_until = 0
+        self.closed = False
+        self.failed: BaseException | None = None
+        # control
+        self.paused = False
+        self.stop_requested = False
+        self._paused_at = 0.0
+        self.paused_total = 0.0
+        self.t0 = 0.0
+        self.last_sent = 0.0
+        # totals
+        self.frames_sent = 0
+        self.samples_sent = 0
+        self.gaps = 0
+        self.samples_skipped = 0
+        self._expected_seq = 0  # the next frame the client would get without skips
+        self.lateness = LatenessStats()
+
+    # --- engine side -------------------------------------------------------------------
+
+    def frames_wanted(self) -> int:
+        """Frames to top up now (only when the queue is at most half full)."""
+        if self.closed or self.in_flight or self.source.exhausted or self.failed is not None:
+            return 0
+        if len(self.queue) > self.capacity // 2:
+            return 0
+        return self.capacity - len(self.queue)
+
+    def time_to_dry_s(self) -> float:
+        return len(self.queue) * (self.plan.frame_interval_s if self.plan.realtime else 0.0)
+
+    def data_left_s(self) -> float:
+        """Wall time the generated but unframed rows last (real time), for prefetching."""
+        if self.source.generated_all:
+            return math.inf
+        rows = self.source.rows_ahead() + len(self.queue) * self.plan.options.samples_per_frame
+        return rows / (self.plan.rate_hz * self.plan.speed)
+
+    def deliver(self, frames: list[Frame], error: BaseException | None) -> None:
+        self.in_flight = False
+        if error is not None:
+            self.failed = error
+        if self.closed:
+            return
+        self.queue.extend(frames)
+        self._poke()
+
+    # --- control (receiver side) -------------------------------------------------------
+
+    def _poke(self) -> None:
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    async def pause(self) -> None:
+        if not self.paused:
+            self.paused = True
+            self._paused_at = self._loop.time()
+        await self.send_json({"type": "paused", "seq_next": self._seq_next(),
+                              "samples_sent": self.samples_sent})
+
+    async def resume(self) -> None:
+        if self.paused:
+            self.paused_total += self._loop.time() - self._paused_at
+            self.paused = False
+            self._poke()
+        await self.send_json({"type": "resumed", "seq_next": self._seq_next(),
+                              "paused_total_s": round(self.paused_total, 6)})
+
+    def stop(self) -> None:
+        self.stop_requested = True
+        self._poke()
+
+    def _seq_next(self) -> int:
+        return self.queue[0].seq if self.queue else self.source.next_seq
+
+    # --- sending ----------------------------------------------------------------------
+
+    async def send_json(self, obj: dict[str, Any]) -> None:
+        text = orjson.dumps(obj).decode()
+        async with self._lock:
+            await self._send_raw(text)
+            self.last_sent = self._loop.time()
+
+    async def _sleep_until(self, when: float) -> None:
+        """Sleep until ``when`` (loop clock) or a poke (pause, resume, stop, new frames)."""
+        fut: asyncio.Future[None] = self._loop.create_future()
+        self._waiter = fut
+        handle = self._loop.call_at(when, _resolve, fut)
+        try:
+            await fut
+        finally:
+            handle.cancel()
+            self._waiter = None
+
+    async def _heartbeat_if_due(self) -> None:
+        if self._loop.time() >= self.last_sent + self.plan.options.heartbeat_s:
+            await self.send_json({"type": "heartbeat", "seq_next": self._seq_next(),
+                                  "samples_sent": self.samples_sent, "paused": self.paused,
+                                  "stream_time_s": round(self.samples_sent / self.plan.rate_hz, 9)})
+
+    def deadline(self, frame: Frame) -> float:
+        p = self.plan
+        return self.t0 + self.paused_total + (frame.first_sample + frame.n) / (p.rate_hz * p.speed)
+
+    async def _next_frame(self) -> Frame | None:
+        while not self.queue:
+            if self.failed is not None:
+                raise self.failed
+            if self.stop_requested or (not self.in_flight and self.source.exhausted):
+                return None
+            self._wake_engine()
+            await self._sleep_until(self._loop.time() + min(PUMP_TICK_S, self.plan.options.heartbeat_s))
+            await self._heartbeat_if_due()
+        return self.queue[0]
+
+    async def _wait_for(self, frame: Frame) -> bool:
+        """Until the frame's deadline, while paused, heartbeats; False if stopped."""
+        hb = self.plan.options.heartbeat_s
+        while not self.stop_requested:
+            now = self._loop.time()
+            if self.paused:
+                await self._sleep_until(now + hb)
+            else:
+                due = self.deadline(frame) if self.plan.realtime else now
+                if now >= due:
+                    return True
+                await self._sleep_until(min(due, self.last_sent + hb))
+            await self._heartbeat_if_due()
+        return False
+
+    async def _report_gap(self, upto_seq: int, upto_sample: int) -> None:
+        """Frames ``expected .. upto_seq - 1`` were skipped: say so (one ``gap`` message)."""
+        a = self._expected_seq
+        if upto_seq <= a:
+            return
+        first = a * self.plan.options.samples_per_frame
+        n = upto_sample - first
+        self._expected_seq = upto_seq
+        self.gaps += 1
+        self.samples_skipped += n
+        self._metrics.stream_skipped.inc(n)
+        await self.send_json({"type": "gap", "first_seq": a, "last_seq": upto_seq - 1, "first_sample": first,
+                              "n_samples": n, "reason": "the client fell more than max_lag_s behind"})
+
+    async def run(self) -> str:
+        """Send every frame on schedule; returns the end reason ('complete' or 'stopped').
+        Raises :class:`~service.ws.common.CloseRequest` for policy 'close'."""
+        p = self.plan
+        f = p.options.samples_per_frame
+        loop = self._loop
+        self.t0 = self.last_sent = loop.time()
+        hist = self._metrics.stream_lateness
+        while True:
+            frame = await self._next_frame()
+            if frame is None:
+                break
+            if frame.seq < self.skip_until:
+                self.queue.popleft()
+                continue
+            if not await self._wait_for(frame):
+                break
+            if p.realtime:
+                late = loop.time() - self.deadline(frame)
+                if late > p.max_lag_s:
+                    if p.options.policy == "close":
+                        why = (f"the client is {late:.3f} s behind; the queue holds {p.max_lag_s:.3f} s "
+                               "(policy 'close')")
+                        raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
+                    elapsed = loop.time() - self.t0 - self.paused_total
+                    due_seq = int(elapsed * p.rate_hz * p.speed // f) - 1
+                    self.skip_until = min(p.n_frames - 1, max(frame.seq + 1, due_seq))
+                    continue  # the frame (and every other one before skip_until) goes next turn
+            await self._report_gap(frame.seq, frame.first_sample)
+            async with self._lock:
+                if self.paused:  # paused while we waited for the lock: send after resume
+                    continue
+                self.queue.popleft()
+                await self._send_raw(frame.payload)
+                now = loop.time()
+                self.last_sent = now
+            if p.realtime:
+                late = now - self.deadline(frame)
+                hist.observe(max(0.0, late))
+                self.lateness.observe(late)
+            self._expected_seq = frame.seq + 1
+            self.frames_sent += 1
+            self.samples_sent += frame.n
+            if len(self.queue) <= self.capacity // 2:
+                self._wake_engine()
+        if self.stop_requested and self._expected_seq < p.n_frames:
+            return "stopped"
+        await self._report_gap(p.n_frames, p.n_samples)  # skip_until < n_frames: normally nothing
+        return "complete"
+
+    def end_message(self, reason: str) -> dict[str, Any]:
+        return {"type": "end", "reason": reason, "stream_id": self.plan.stream_id,
+                "n_samples": self.plan.n_samples, "frames_sent": self.frames_sent,
+                "samples_sent": self.samples_sent, "gaps": self.gaps, "samples_skipped": self.samples_skipped,
+                "elapsed_s": round(self._loop.time() - self.t0, 6),
+                "paused_total_s": round(self.paused_total, 6),
+                "lateness_s": self.lateness.summary()}
+
+
+def _resolve(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
+# ---------------------------------------------------------------------------------- engine
+
+Job = tuple[Stream, int, bool]
+
+
+class StreamEngine:
+    """Generation for every stream of one app, in one worker thread (see the module doc)."""
+
+    def __init__(self, metrics: Metrics) -> None:
+        self.metrics = metrics
+        self._streams: set[Stream] = set()
+        self._pump: asyncio.Task[None] | None = None
+        self._wake: asyncio.Event | None = None
+        self._limiter: anyio.CapacityLimiter | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._block_s = 0.0  # running mean of a block's generation time
+
+    @property
+    def active(self) -> int:
+        return len(self._streams)
+
+    def _bind(self) -> None:
+        loop = asyncio.get_running_loop()
+        if self._loop is not loop:  # a new event loop (tests may start several)
+            self._loop = loop
+            self._wake = asyncio.Event()
+            self._limiter = anyio.CapacityLimiter(1)
+            self._pump = None
+
+    @property
+    def limiter(self) -> anyio.CapacityLimiter:
+        self._bind()
+        assert self._limiter is not None
+        return self._limiter
+
+    async def run_sync(self, fn: Callable[[], Any]) -> Any:
+        """Run ``fn`` in the generation thread (after the pump's current round)."""
+        return await anyio.to_thread.run_sync(fn, limiter=self.limiter)
+
+    def wake(self) -> None:
+        if self._wake is not None:
+            self._wake.set()
+
+    def add(self, stream: Stream) -> None:
+        self._bind()
+        self._streams.add(stream)
+        if self._pump is None or self._pump.done():
+            assert self._loop is not None
+            self._pump = self._loop.create_task(self._run_pump(), name="imutwin-stream-pump")
+        self.wake()
+
+    def remove(self, stream: Stream) -> None:
+        stream.closed = True
+        self._streams.discard(stream)
+        stream.queue.clear()
+
+    def lead_s(self) -> float:
+        return min(MAX_LEAD_S, max(MIN_LEAD_S, 2.0 * self._block_s * len(self._streams)))
+
+    def _plan(self) -> list[Job]:
+        lead = self.lead_s()
+        jobs: list[Job] = []
+        for s in self._streams:
+            if s.closed or s.in_flight:
+                continue
+            want = s.frames_wanted()
+            prefetch = not s.source.generated_all and s.data_left_s() < lead
+            if want or prefetch:
+                jobs.append((s, want, prefetch))
+        jobs.sort(key=lambda j: (j[0].time_to_dry_s(), j[0].data_left_s()))
+        return jobs
+
+    def _work(self, jobs: list[Job]) -> list[tuple[Stream, list[Frame], BaseException | None]]:
+        """One pump round, in the worker thread."""
+        out: list[tuple[Stream, list[Frame], BaseException | None]] = []
+        for s, want, _ in jobs:
+            try:
+                out.append((s, s.source.produce(want, s.skip_until) if want else [], None))
+            except Exception as exc:  # a bug or a core failure: that stream closes with 1011
+                log.exception("stream %s: generation failed", s.plan.stream_id)
+                out.append((s, [], exc))
+        end = time.perf_counter() + WORK_BUDGET_S
+        prefetch = sorted((j for j in jobs if j[2]), key=lambda j: j[0].data_left_s())
+        for s, _, _ in prefetch:
+            if time.perf_counter() > end:
+                break
+            if s.closed:
+                continue
+            try:
+                s.source.generate()
+                self._block_s = 0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s \
+                    else s.source.block_seconds
+            except Exception as exc:
+                log.exception("stream %s: generation failed", s.plan.stream_id)
+                out.append((s, [], exc))
+        return out
+
+    async def _run_pump(self) -> None:
+        assert self._wake is not None
+        wake = self._wake
+        while self._streams:
+            wake.clear()
+            jobs = self._plan()
+            if not jobs:
+                with anyio.move_on_after(PUMP_TICK_S):
+                    await wake.wait()
+                continue
+            for s, _, _ in jobs:
+                s.in_flight = True
+            try:
+                results = await anyio.to_thread.run_sync(self._work, jobs, limiter=self.limiter)
+            except BaseException:
+                for s, _, _ in jobs:
+                    s.in_flight = False
+                raise
+            done = set()
+            for s, frames, err in results:
+                if s in done:
+                    if err is not None:
+                        s.failed = err
+                        s._poke()
+                    continue
+                done.add(s)
+                s.deliver(frames, err)
+            for s, _, _ in jobs:
+                if s not in done:
+                    s.in_flight = False

@@ -1,0 +1,206 @@
+"""Stream frames on the wire: the columns, the binary layout and the JSON layout.
+
+A stream's columns are the scenario's output columns (``service.formats.output_spec``),
+reordered by item size for the binary payload: every ``float64`` column first, then the
+``float32`` ones, then the ``int16`` ones (each group in the batch's order). The start
+message lists them in that order; JSON frames use the same order and names.
+
+Binary data frame (all little-endian; ``HEADER`` below is the authority)::
+
+    offset size type     field
+         0    4 bytes    magic "IMUF"
+         4    1 u8       version (1)
+         5    1 u8       flags: bit 0 = the last data frame of the stream
+         6    2 u16      header_bytes (32): the payload starts here
+         8    4 u32      seq: frame number in the stream, 0, 1, 2, ... (a gap skips numbers)
+        12    4 u32      n: samples in this frame
+        16    8 u64      first_sample: stream index of the frame's first sample
+        24    4 u32      field_mask: bit j set = column j of the start message is present
+        28    4 u32      payload_bytes: bytes after the header
+        32    .          column-major payload: for each present column j in order, n values
+                         of its dtype; each column starts at a multiple of its item size
+
+JSON data frame: ``{"type": "data", "seq", "first_sample", "n", "last", "columns": {name:
+[n values]}}``; floats are written shortest-round-trip (they parse to the same float64),
+counts as integers.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+import orjson
+from numpy.typing import NDArray
+
+from service.formats import Column, OutputSpec
+from sim_core.simulation import SampleBlock
+
+MAGIC = b"IMUF"
+FRAME_VERSION = 1
+HEADER = struct.Struct("<4sBBHIIQII")
+HEADER_BYTES = HEADER.size  # 32
+FLAG_LAST = 0x01
+# (name, offset, type) of each header field, for the documents and their test
+HEADER_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("magic", 0, "bytes[4]"), ("version", 4, "u8"), ("flags", 5, "u8"), ("header_bytes", 6, "u16"),
+    ("seq", 8, "u32"), ("n", 12, "u32"), ("first_sample", 16, "u64"), ("field_mask", 24, "u32"),
+    ("payload_bytes", 28, "u32"),
+)
+TIME_COLUMNS = frozenset({"t_s", "t_true_s"})  # always float64: float32 time is too coarse
+MAX_COLUMNS = 32  # the field mask has 32 bits
+_NP = orjson.OPT_SERIALIZE_NUMPY
+
+FrameFormat = Literal["json", "binary"]
+FloatType = Literal["float64", "float32"]
+DTYPE_NAMES = {"<f8": "float64", "<f4": "float32", "<i2": "int16"}
+
+
+@dataclass(frozen=True)
+class WireColumn:
+    """One column as sent: name (unit in it), unit, little-endian dtype, and its source."""
+
+    name: str
+    unit: str
+    dtype: str  # '<f8', '<f4' or '<i2'
+    source: Column
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "unit": self.unit, "dtype": DTYPE_NAMES[self.dtype]}
+
+
+def wire_columns(spec: OutputSpec, fmt: FrameFormat, float_type: FloatType) -> tuple[WireColumn, ...]:
+    """The stream's columns in payload order: float64, then float32, then int16 columns.
+
+    ``float_type`` applies to binary frames and to every float column but the times.
+    """
+    def dtype(c: Column) -> str:
+        if c.is_int:
+            return "<i2"
+        if fmt == "binary" and float_type == "float32" and c.name not in TIME_COLUMNS:
+            return "<f4"
+        return "<f8"
+
+    cols = [WireColumn(name=c.name, unit=c.unit, dtype=dtype(c), source=c) for c in spec.columns]
+    order = {"<f8": 0, "<f4": 1, "<i2": 2}
+    cols.sort(key=lambda c: order[c.dtype])  # stable: the batch's order within a group
+    if len(cols) > MAX_COLUMNS:  # pragma: no cover - the scenario has at most 29 columns
+        raise ValueError(f"{len(cols)} columns > {MAX_COLUMNS}")
+    return tuple(cols)
+
+
+def binary_layout(columns: Sequence[WireColumn]) -> dict[str, Any]:
+    """The start message's description of a binary data frame."""
+    return {
+        "byte_order": "little", "magic": MAGIC.decode(), "version": FRAME_VERSION,
+        "header_bytes": HEADER_BYTES, "header_format": HEADER.format,
+        "header_fields": [{"name": n, "offset": o, "type": t} for n, o, t in HEADER_FIELDS],
+        "field_mask": (1 << len(columns)) - 1,
+        "payload": "column-major: for each column of `columns` in order, n values of its dtype",
+        "item_bytes": {c.name: np.dtype(c.dtype).itemsize for c in columns},
+    }
+
+
+class Frame(NamedTuple):
+    """One encoded data frame: what the sender needs to schedule and count it."""
+
+    seq: int
+    first_sample: int
+    n: int
+    payload: bytes | str  # bytes: a binary message; str: a text (JSON) message
+
+
+class ColumnBuffer:
+    """Rows of the wire columns not yet framed: one C-ordered ``(k, rows)`` matrix per dtype.
+
+    Filled a generation block at a time (:meth:`append`), drained a frame at a time
+    (:meth:`take`). Holds at most one block plus the tail of the previous one.
+    """
+
+    def __init__(self, columns: Sequence[WireColumn]) -> None:
+        self.columns = tuple(columns)
+        groups: dict[str, list[WireColumn]] = {}
+        for c in self.columns:
+            groups.setdefault(c.dtype, []).append(c)
+        self._groups = list(groups.items())
+        self._mats: list[NDArray[Any]] = [np.empty((len(cs), 0), dtype=d) for d, cs in self._groups]
+        self._pos = 0
+        self.first_index = 0  # stream index of the first row not yet taken
+
+    @property
+    def rows(self) -> int:
+        return int(self._mats[0].shape[1]) - self._pos if self._mats else 0
+
+    def append(self, block: SampleBlock) -> None:
+        new = []
+        for (dt, cs), old in zip(self._groups, self._mats, strict=True):
+            m = np.empty((len(cs), block.n), dtype=dt)
+            for j, c in enumerate(cs):
+                m[j] = c.source.get(block)
+            tail = old[:, self._pos:]
+            new.append(np.concatenate([tail, m], axis=1) if tail.shape[1] else m)
+        self._mats = new
+        self._pos = 0
+
+    def take(self, n: int) -> list[NDArray[Any]]:
+        """The next ``n`` rows (fewer at the end) as ``(k, n)`` views, one per dtype group."""
+        a, b = self._pos, self._pos + min(n, self.rows)
+        self._pos = b
+        self.first_index += b - a
+        return [m[:, a:b] for m in self._mats]
+
+    def skip(self, n: int) -> int:
+        """Drop the next ``n`` rows (fewer at the end); returns how many went."""
+        k = min(n, self.rows)
+        self._pos += k
+        self.first_index += k
+        return k
+
+    def names(self) -> list[list[str]]:
+        return [[c.name for c in cs] for _, cs in self._groups]
+
+
+def encode_binary(seq: int, first: int, parts: list[NDArray[Any]], n: int, last: bool, mask: int) -> bytes:
+    """Header + column-major payload (``parts``: ``(k, n)`` matrices, C order = column-major)."""
+    payload = b"".join(p.tobytes() for p in parts)
+    head = HEADER.pack(MAGIC, FRAME_VERSION, FLAG_LAST if last else 0, HEADER_BYTES, seq, n, first,
+                       mask, len(payload))
+    return head + payload
+
+
+def encode_json(seq: int, first: int, parts: list[NDArray[Any]], names: list[list[str]], n: int,
+                last: bool) -> str:
+    cols = {name: part[j] for part, group in zip(parts, names, strict=True) for j, name in enumerate(group)}
+    return orjson.dumps({"type": "data", "seq": seq, "first_sample": first, "n": n, "last": last,
+                         "columns": cols}, option=_NP).decode()
+
+
+@dataclass(frozen=True)
+class DecodedFrame:
+    seq: int
+    first_sample: int
+    n: int
+    last: bool
+    columns: dict[str, NDArray[Any]]
+
+
+def decode_binary(data: bytes, columns: Sequence[dict[str, Any]]) -> DecodedFrame:
+    """The inverse of :func:`encode_binary`, for clients and tests (``columns``: the start
+    message's list)."""
+    magic, version, flags, hbytes, seq, n, first, mask, size = HEADER.unpack_from(data, 0)
+    if magic != MAGIC or version != FRAME_VERSION:
+        raise ValueError(f"not an imutwin frame (magic {magic!r}, version {version})")
+    if len(data) != hbytes + size:
+        raise ValueError(f"frame has {len(data)} bytes; the header says {hbytes} + {size}")
+    out: dict[str, NDArray[Any]] = {}
+    off = hbytes
+    for j, c in enumerate(columns):
+        if not mask >> j & 1:
+            continue
+        dt = np.dtype({"float64": "<f8", "float32": "<f4", "int16": "<i2"}[c["dtype"]])
+        out[c["name"]] = np.frombuffer(data, dtype=dt, count=n, offset=off)
+        off += n * dt.itemsize
+    return DecodedFrame(seq=seq, first_sample=first, n=n, last=bool(flags & FLAG_LAST), columns=out)

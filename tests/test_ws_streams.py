@@ -1,0 +1,513 @@
+"""``/v1/streams`` through a real uvicorn on 127.0.0.1 (a free port, a background thread,
+``create_app(Settings(...))``), with the ``websockets`` client.
+
+Timing assertions carry wide margins: this machine runs other work, and the client runs in
+the server's process (one GIL). What they must catch is a systematic error - frames early,
+or a schedule that drifts - not a scheduling hiccup.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+import uvicorn
+from fastapi import FastAPI
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.sync.client import ClientConnection, connect
+
+from service.app import create_app
+from service.convert import parse_scenario, scenario_to_config
+from service.settings import Settings
+from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary
+from service.ws.server import uvicorn_ws_options
+from sim_core.simulation import run
+
+STARTUP_S = 15.0
+RECV_S = 10.0
+
+
+@dataclass
+class LiveServer:
+    host: str
+    port: int
+    app: FastAPI
+
+    def ws(self, path: str) -> str:
+        return f"ws://{self.host}:{self.port}{path}"
+
+    @property
+    def http(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def gauge(self, name: str) -> float:
+        text = httpx.get(f"{self.http}/metrics", timeout=5.0).text
+        line = next(ln for ln in text.splitlines() if ln.startswith(name + " "))
+        return float(line.split()[1])
+
+    def wait_gauge(self, name: str, value: float, within_s: float = 3.0) -> float:
+        deadline = time.monotonic() + within_s
+        while True:
+            v = self.gauge(name)
+            if v == value or time.monotonic() > deadline:
+                return v
+            time.sleep(0.02)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def live_server(settings: Settings) -> Iterator[LiveServer]:
+    """uvicorn serving create_app(settings) in a daemon thread, with the service's WebSocket
+    options (deflate on request only, max message size from the settings)."""
+    app = create_app(settings)
+    port = _free_port()
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on",
+                            **uvicorn_ws_options(settings))
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + STARTUP_S
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            pytest.fail("uvicorn did not start")
+        time.sleep(0.02)
+    try:
+        yield LiveServer("127.0.0.1", port, app)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+        assert not thread.is_alive(), "uvicorn did not stop"
+
+
+SETTINGS = Settings(max_streams=3, max_message_bytes=64 * 1024, max_stream_duration_s=600.0,
+                    log_level="warning")
+
+
+@pytest.fixture(scope="module")
+def srv() -> Iterator[LiveServer]:
+    with live_server(SETTINGS) as s:
+        yield s
+
+
+def open_ws(srv: LiveServer, path: str = "/v1/streams", **kw: Any) -> ClientConnection:
+    kw.setdefault("compression", None)
+    kw.setdefault("max_size", 2**22)
+    return connect(srv.ws(path), open_timeout=10, close_timeout=5, **kw)
+
+
+def start(ws: ClientConnection, scenario: dict[str, Any], **options: Any) -> dict[str, Any]:
+    ws.send(json.dumps({"type": "start", "scenario": scenario, "options": options}))
+    msg = json.loads(ws.recv(timeout=RECV_S))
+    assert msg["type"] == "start", msg
+    return msg
+
+
+def closed(ws: ClientConnection, within_s: float = RECV_S) -> tuple[list[Any], int, str]:
+    """Read until the server closes: (messages before the close, code, reason)."""
+    got: list[Any] = []
+    deadline = time.monotonic() + within_s
+    try:
+        while time.monotonic() < deadline:
+            m = ws.recv(timeout=max(0.01, deadline - time.monotonic()))
+            got.append(m if isinstance(m, bytes) else json.loads(m))
+    except ConnectionClosed as exc:
+        assert exc.rcvd is not None
+        return got, exc.rcvd.code, exc.rcvd.reason
+    raise AssertionError(f"not closed within {within_s} s")
+
+
+@dataclass
+class Received:
+    start: dict[str, Any]
+    frames: list[dict[str, Any]]  # seq, first_sample, n, last, columns, t (arrival, monotonic)
+    others: list[dict[str, Any]]
+    end: dict[str, Any] | None
+    t_start: float
+
+
+def read_stream(ws: ClientConnection, start_msg: dict[str, Any], until: str = "end") -> Received:
+    t0 = time.monotonic()
+    frames, others = [], []
+    end = None
+    while True:
+        m = ws.recv(timeout=RECV_S)
+        now = time.monotonic()
+        if isinstance(m, bytes):
+            f = decode_binary(m, start_msg["columns"])
+            frames.append({"seq": f.seq, "first_sample": f.first_sample, "n": f.n, "last": f.last,
+                           "columns": f.columns, "t": now})
+            continue
+        d = json.loads(m)
+        if d["type"] == "data":
+            d["columns"] = {k: np.asarray(v) for k, v in d["columns"].items()}
+            d["t"] = now
+            frames.append(d)
+        elif d["type"] == "end":
+            end = d
+            break
+        else:
+            others.append(d)
+            if d["type"] == until:
+                break
+    return Received(start_msg, frames, others, end, t0)
+
+
+def concat(frames: list[dict[str, Any]], name: str) -> np.ndarray:
+    return np.concatenate([f["columns"][name] for f in frames])
+
+
+# ---------------------------------------------------------------------- stream = batch
+
+BATCH_SCENARIO: dict[str, Any] = {
+    "version": 1, "duration_s": 10.0, "seed": 1234,
+    # DLPF_CFG 0, SMPLRT_DIV 7: 1 kHz out of 8 kHz, generation blocks of 4096 samples, so
+    # 10 s crosses two block boundaries inside frames of 777 samples
+    "sensor": {"preset": "mpu6050", "chip": {"dlpf_cfg": 0, "smplrt_div": 7, "fs_sel": 1}},
+    "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 30.0, "pitch_rate_dps": -12.0,
+                            "roll_rate_dps": 7.0}},
+    "temperature": {"type": "warmup", "ambient_degc": 20.0, "rise_degc": 8.0, "tau_s": 30.0},
+    "output": {"fields": ["si", "counts", "temperature", "truth"]},
+}
+
+
+@pytest.fixture(scope="module")
+def batch_expected() -> dict[str, np.ndarray]:
+    """What the batch holds: sim_core.simulation.run of the converted config, through the
+    service's own columns (the same transform the REST batch applies)."""
+    conv = scenario_to_config(parse_scenario(json.dumps(BATCH_SCENARIO)))
+    block = run(conv.config, seed=conv.seed)
+    cols = {c.name: np.asarray(c.get(block)) for c in conv.output.columns}
+    # and the SI columns are the core's fields themselves
+    for i, a in enumerate("xyz"):
+        assert np.array_equal(cols[f"gyro_{a}_rad_s"], block.gyro_rad_s[:, i])
+        assert np.array_equal(cols[f"accel_{a}_counts"], block.accel_counts[:, i])  # type: ignore[index]
+    return cols
+
+
+def _same_bits(got: np.ndarray, want: np.ndarray) -> bool:
+    if got.dtype.kind == "f":
+        want = want.astype(got.dtype)  # float32 frames: the batch's float64 rounded once
+        return got.shape == want.shape and np.array_equal(got.view(np.uint8), want.view(np.uint8))
+    return bool(np.array_equal(got, want))
+
+
+@pytest.mark.parametrize("fmt", ["json", "binary"])
+def test_stream_equals_batch_bit_for_bit(srv, batch_expected, fmt):
+    with open_ws(srv) as ws:
+        st = start(ws, BATCH_SCENARIO, format=fmt, samples_per_frame=777, pace="max")
+        r = read_stream(ws, st)
+        _, code, reason = closed(ws)
+    n = 10_000
+    assert st["n_samples"] == n and st["seed"] == 1234 and st["output_rate_hz"] == 1000.0
+    assert st["n_frames"] == 13 and st["policy"] == "backpressure" and st["pace"] == "max"
+    assert [f["seq"] for f in r.frames] == list(range(13))
+    assert [f["first_sample"] for f in r.frames] == [777 * k for k in range(13)]
+    assert [f["last"] for f in r.frames] == [False] * 12 + [True]
+    names = [c["name"] for c in st["columns"]]
+    assert sorted(names) == sorted(batch_expected)
+    for name in names:
+        got = concat(r.frames, name)
+        assert len(got) == n, name
+        assert _same_bits(got, batch_expected[name]), name
+    assert r.end is not None and r.end["reason"] == "complete"
+    assert r.end["samples_sent"] == n and r.end["samples_skipped"] == 0 and r.end["gaps"] == 0
+    assert (code, reason) == (1000, "complete")
+
+
+def test_binary_float32_frames(srv, batch_expected):
+    doc = {**BATCH_SCENARIO, "duration_s": 2.0}
+    with open_ws(srv) as ws:
+        st = start(ws, doc, format="binary", binary_float="float32", samples_per_frame=333, pace="max")
+        r = read_stream(ws, st)
+    dtypes = {c["name"]: c["dtype"] for c in st["columns"]}
+    assert dtypes["t_s"] == dtypes["t_true_s"] == "float64"  # times stay float64
+    assert dtypes["gyro_x_rad_s"] == "float32" and dtypes["gyro_x_counts"] == "int16"
+    # payload order: every float64 column, then float32, then int16, so each is aligned
+    order = [dtypes[c["name"]] for c in st["columns"]]
+    assert order == sorted(order, key=["float64", "float32", "int16"].index)
+    layout = st["binary"]
+    assert layout["header_bytes"] == HEADER_BYTES == 32 and layout["magic"] == MAGIC.decode()
+    for name, dt in dtypes.items():
+        got = concat(r.frames, name)
+        want = batch_expected[name][:2000]
+        assert got.dtype == np.dtype({"float64": "<f8", "float32": "<f4", "int16": "<i2"}[dt])
+        assert _same_bits(got, want), name  # float32: the batch's float64 rounded once
+
+
+def test_binary_header_layout_by_hand(srv):
+    """Decode one frame with struct alone, as a C or JS client would from the document."""
+    doc = {"version": 1, "duration_s": 0.2, "seed": 5, "sensor": {"chip": {"dlpf_cfg": 3}},
+           "output": {"fields": ["si", "counts"]}}
+    with open_ws(srv) as ws:
+        st = start(ws, doc, format="binary", samples_per_frame=64, pace="max")
+        frame = ws.recv(timeout=RECV_S)
+    assert isinstance(frame, bytes)
+    magic, version, flags, hbytes, seq, n, first, mask, size = struct.unpack_from("<4sBBHIIQII", frame)
+    assert (magic, version, flags, hbytes, seq, n, first) == (b"IMUF", 1, 0, 32, 0, 64, 0)
+    k = len(st["columns"])
+    assert mask == (1 << k) - 1 and size == len(frame) - 32 == 64 * (7 * 8 + 7 * 2)
+    t = np.frombuffer(frame, "<f8", 64, 32)
+    assert np.array_equal(t, np.arange(64) / 1000.0)
+    az = st["columns"].index(next(c for c in st["columns"] if c["name"] == "accel_z_counts"))
+    off = 32 + 7 * 64 * 8 + (az - 7) * 64 * 2
+    counts = np.frombuffer(frame, "<i2", 64, off)
+    assert abs(float(np.mean(counts)) - 16384) < 200  # level at rest, +/-2 g: +1 g on Z
+
+
+# ----------------------------------------------------------------------------- pacing
+
+def test_realtime_pacing_follows_the_stream_clock(srv):
+    """1 kHz, frames of 20 samples at 2x: a frame every 10 ms for 1.5 s. Deadlines come
+    from the start (t0 + (first + n) / (rate * speed)), so lateness does not grow along the
+    stream; with sleeps that accumulated it would grow by the per-sleep overshoot each frame."""
+    doc = {"version": 1, "duration_s": 3.0, "seed": 2, "sensor": {"chip": {"dlpf_cfg": 3}}}
+    with open_ws(srv) as ws:
+        st = start(ws, doc, format="binary", samples_per_frame=20, speed=2.0)
+        r = read_stream(ws, st)
+    assert st["frame_interval_s"] == pytest.approx(0.01) and st["pace"] == "realtime"
+    assert len(r.frames) == 150
+    lateness = np.array([f["t"] - r.t_start - (f["first_sample"] + f["n"]) / 2000.0 for f in r.frames])
+    # never early (the client's t0 is the start message's arrival, after the server's t0)
+    assert lateness.min() > -0.005, lateness.min()
+    assert np.median(lateness) < 0.02, np.median(lateness)
+    # no drift: the second half is not later than the first, beyond noise
+    first, second = np.median(lateness[:75]), np.median(lateness[75:])
+    assert second - first < 0.01, (first, second)
+    total = r.frames[-1]["t"] - r.t_start
+    assert 1.5 <= total + 0.005 and total < 1.5 + 0.25, total
+    assert r.end is not None and r.end["lateness_s"]["p50"] < 0.02
+    assert not [o for o in r.others if o["type"] == "gap"]
+
+
+def test_pause_resume_stop_and_heartbeats(srv):
+    doc = {"version": 1, "duration_s": 30.0, "seed": 3, "sensor": {"chip": {"dlpf_cfg": 3}}}
+    with open_ws(srv) as ws:
+        st = start(ws, doc, format="json", samples_per_frame=10, heartbeat_s=0.1)
+        seen = []
+        while len(seen) < 5:
+            m = json.loads(ws.recv(timeout=RECV_S))
+            if m["type"] == "data":
+                seen.append(m)
+        ws.send(json.dumps({"type": "pause"}))
+        before_ack = []
+        while True:
+            m = json.loads(ws.recv(timeout=RECV_S))
+            if m["type"] == "paused":
+                break
+            before_ack.append(m)
+        paused_at = time.monotonic()
+        during = []
+        while time.monotonic() - paused_at < 0.6:
+            during.append(json.loads(ws.recv(timeout=RECV_S)))
+        assert during and all(m["type"] == "heartbeat" and m["paused"] for m in during), during
+        assert len(during) >= 3  # every 0.1 s without other messages
+        ws.send(json.dumps({"type": "ping", "id": 7}))
+        ws.send(json.dumps({"type": "resume"}))
+        after = []
+        while len([m for m in after if m["type"] == "data"]) < 5:
+            after.append(json.loads(ws.recv(timeout=RECV_S)))
+        kinds = [m["type"] for m in after]
+        assert kinds.index("pong") < kinds.index("resumed") < kinds.index("data")
+        pong = next(m for m in after if m["type"] == "pong")
+        assert pong["id"] == 7
+        resumed = next(m for m in after if m["type"] == "resumed")
+        assert resumed["paused_total_s"] >= 0.55
+        ws.send(json.dumps({"type": "stop"}))
+        rest, code, reason = closed(ws)
+    data = seen + [m for m in before_ack + after + rest if isinstance(m, dict) and m["type"] == "data"]
+    seqs = [m["seq"] for m in data]
+    assert seqs == list(range(len(seqs)))  # nothing lost or repeated across pause and resume
+    end = rest[-1]
+    assert end["type"] == "end" and end["reason"] == "stopped" and (code, reason) == (1000, "stopped")
+    assert end["samples_sent"] == 10 * len(seqs) and end["paused_total_s"] >= 0.55
+    assert st["n_samples"] == 30_000 > end["samples_sent"]
+
+
+# ------------------------------------------------------------------------- slow readers
+
+def _slow_client(srv: LiveServer) -> ClientConnection:
+    """A client that buffers little: a 32 KiB receive buffer and a 1-message queue."""
+    sock = socket.create_connection(("127.0.0.1", srv.port))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 32768)
+    return open_ws(srv, sock=sock, max_queue=1)
+
+
+# 8 kHz, every column, 4x real time in frames of 32 samples: 1000 frames of ~18 KB a second,
+# so a client that stops reading for a second fills the kernel's socket buffers (a few MB)
+# and the server's sends block
+FAST_8K = {"version": 1, "duration_s": 12.0, "seed": 9,
+           "output": {"fields": ["si", "counts", "temperature", "truth"]}}
+FAST_OPTIONS = {"format": "json", "samples_per_frame": 32, "speed": 4.0, "queue_frames": 16}
+
+
+def test_slow_reader_with_policy_close_is_closed_with_a_reason(srv):
+    with _slow_client(srv) as ws:
+        st = start(ws, FAST_8K, **FAST_OPTIONS, policy="close")
+        assert st["queue_frames"] == 16 and st["max_lag_s"] == pytest.approx(0.1)
+        time.sleep(1.0)  # read nothing: the server's sends block, the stream falls behind
+        got, code, reason = closed(ws)
+    assert code == 1008 and "behind" in reason and "policy 'close'" in reason
+    err = got[-1]
+    assert err["type"] == "error" and err["problem"]["type"].endswith(":client-too-slow")
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+
+
+def test_slow_reader_with_policy_skip_gets_gaps_and_every_sample_accounted(srv):
+    with _slow_client(srv) as ws:
+        st = start(ws, FAST_8K, **FAST_OPTIONS, policy="skip")
+        time.sleep(1.5)
+        r = read_stream(ws, st)
+    gaps = [o for o in r.others if o["type"] == "gap"]
+    assert gaps, "a client 1 s behind a 0.1 s queue must skip"
+    spans = sorted([(f["first_sample"], f["n"]) for f in r.frames]
+                   + [(g["first_sample"], g["n_samples"]) for g in gaps])
+    pos = 0
+    for first, n in spans:  # frames and gaps tile the stream: no overlap, no hole
+        assert first == pos, (first, pos)
+        pos += n
+    assert pos == st["n_samples"] == 96_000
+    assert r.end is not None
+    assert r.end["samples_skipped"] == sum(g["n_samples"] for g in gaps) > 0
+    assert r.end["samples_sent"] + r.end["samples_skipped"] == 96_000 and r.end["gaps"] == len(gaps)
+    # what was sent is still the batch's samples, at the right indices
+    t = concat(r.frames, "t_s")
+    idx = np.concatenate([np.arange(f["first_sample"], f["first_sample"] + f["n"]) for f in r.frames])
+    assert np.array_equal(t, idx / 8000.0)
+    assert srv.gauge("imutwin_stream_samples_skipped_total") >= r.end["samples_skipped"]
+
+
+def test_a_vanishing_client_frees_its_stream_at_once(srv):
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+    with _slow_client(srv) as ws:
+        start(ws, {**FAST_8K, "duration_s": 600.0}, **FAST_OPTIONS)
+        assert srv.gauge("imutwin_active_streams") == 1
+        time.sleep(0.5)  # the server is blocked sending to a client that does not read
+        sock = ws.socket
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # RST, no FIN
+        sock.close()
+        t = time.monotonic()
+        assert srv.wait_gauge("imutwin_active_streams", 0, within_s=2.0) == 0
+        assert time.monotonic() - t < 2.0
+    deadline = time.monotonic() + 2.0
+    while srv.app.state.stream_engine.active and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert srv.app.state.stream_engine.active == 0
+
+
+# ------------------------------------------------------------------ refusals and limits
+
+SMALL = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}
+
+
+def _error_close(ws: ClientConnection) -> tuple[dict[str, Any], int, str]:
+    got, code, reason = closed(ws)
+    assert got and got[-1]["type"] == "error", got
+    return got[-1]["problem"], code, reason
+
+
+@pytest.mark.parametrize(("message", "pointer", "status"), [
+    ("not json", None, 400),
+    (json.dumps([1, 2]), None, 400),
+    (json.dumps({"type": "go", "scenario": SMALL}), "/type", 422),
+    (json.dumps({"type": "start", "scenario": {**SMALL, "duration_s": -1}}), "/scenario/duration_s", 422),
+    (json.dumps({"type": "start", "scenario": {**SMALL, "duration_s": 10_000}}), "/scenario/duration_s", 422),
+    (json.dumps({"type": "start", "scenario": SMALL, "options": {"samples_per_frame": 0}}),
+     "/options/samples_per_frame", 422),
+    (json.dumps({"type": "start", "scenario": SMALL, "options": {"pace": "max", "policy": "skip"}}),
+     "/options", 422),
+    # 8 kHz in frames of 1 sample: 8000 frames per second in real time is refused
+    (json.dumps({"type": "start", "scenario": {"version": 1, "duration_s": 1},
+                 "options": {"samples_per_frame": 1}}), "/options/samples_per_frame", 422),
+    (json.dumps({"type": "start", "scenario": SMALL, "extra": 1}), "/extra", 422),
+])
+def test_bad_start_messages_close_1008_with_the_problem(srv, message, pointer, status):
+    with open_ws(srv) as ws:
+        ws.send(message)
+        problem, code, reason = _error_close(ws)
+    assert code == 1008 and reason and len(reason.encode()) <= 123
+    assert problem["status"] == status and problem["type"].startswith("urn:imutwin:problem:")
+    if pointer is not None:
+        assert problem["pointer"].startswith(pointer), problem
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+
+
+def test_binary_start_message_is_refused(srv):
+    with open_ws(srv) as ws:
+        ws.send(b"\x00\x01")
+        problem, code, _ = _error_close(ws)
+    assert code == 1008 and "JSON text message" in problem["detail"]
+
+
+def test_oversized_messages_close_1009(srv):
+    with open_ws(srv) as ws:  # the first message: over max_message_bytes (64 KiB here)
+        ws.send(json.dumps({"type": "start", "scenario": {**SMALL, "description": "x" * 70_000}}))
+        _, code, reason = closed(ws)
+    assert code == 1009 and reason
+    with open_ws(srv) as ws:  # a control message over 4 KiB
+        start(ws, {**SMALL, "duration_s": 30.0}, samples_per_frame=100)
+        ws.send(json.dumps({"type": "ping", "id": "y" * 5000}))
+        got, code, reason = closed(ws)
+    assert code == 1009 and "4096" in reason
+    assert got[-1]["type"] == "error" and got[-1]["problem"]["status"] == 413
+
+
+def test_unknown_control_message_closes_1008(srv):
+    with open_ws(srv) as ws:
+        start(ws, {**SMALL, "duration_s": 30.0}, samples_per_frame=100)
+        ws.send(json.dumps({"type": "rewind"}))
+        problem, code, reason = _error_close(ws)
+    assert code == 1008 and "rewind" in reason and problem["status"] == 422
+
+
+def test_the_stream_limit_refuses_with_a_reason(srv):
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+    doc = {**SMALL, "duration_s": 60.0}
+    with ExitStack() as stack:
+        for _ in range(3):
+            start(stack.enter_context(open_ws(srv)), doc, samples_per_frame=100)
+        assert srv.gauge("imutwin_active_streams") == 3
+        with pytest.raises(InvalidStatus) as info, open_ws(srv):
+            pass
+        resp = info.value.response
+        assert resp.status_code == 429 and resp.headers["Retry-After"] == "1"
+        body = json.loads(resp.body)
+        assert body["type"] == "urn:imutwin:problem:too-many-streams"
+        assert "3 streams are open; this server allows 3" in body["detail"]
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+    with open_ws(srv) as ws:  # free again
+        assert read_stream(ws, start(ws, SMALL, pace="max")).end is not None
+
+
+def test_origin_must_be_allowed(srv):
+    with pytest.raises(InvalidStatus) as info, open_ws(srv, origin="http://elsewhere.example"):
+        pass
+    assert info.value.response.status_code == 403
+    assert "elsewhere.example" in json.loads(info.value.response.body)["detail"]
+    with open_ws(srv, origin=f"http://127.0.0.1:{srv.port}") as ws:
+        assert read_stream(ws, start(ws, SMALL, pace="max")).end is not None
+
+
+def test_permessage_deflate_only_when_asked(srv):
+    with open_ws(srv, compression="deflate") as ws:  # offered, as browsers do: not taken
+        assert "Sec-WebSocket-Extensions" not in ws.response.headers
+        assert read_stream(ws, start(ws, SMALL, pace="max")).end is not None
+    with open_ws(srv, "/v1/streams?deflate=1", compression="deflate") as ws:
+        assert "permessage-deflate" in ws.response.headers["Sec-WebSocket-Extensions"]
+        st = start(ws, SMALL, pace="max", samples_per_frame=500)
+        r = read_stream(ws, st)
+    assert sum(f["n"] for f in r.frames) == 1000
