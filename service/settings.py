@@ -42,6 +42,9 @@ class Settings(BaseSettings):
     max_stream_duration_s: float = Field(
         default=3600.0, gt=0, le=30 * 86400, allow_inf_nan=False,
         description="longest stream, seconds of simulated time")
+    max_device_session_s: float = Field(
+        default=3600.0, gt=0, le=30 * 86400, allow_inf_nan=False,
+        description="longest register-level device session (/v1/devices), wall-clock seconds")
     cors_origins: Annotated[list[str], NoDecode] = Field(
        default_factory=list,
         description="origins allowed by CORS: a JSON list or comma-separated ('*' for any)")

@@ -11,9 +11,11 @@ API, pointers into the message) and a close with a named code and the detail as 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlsplit
 
+import anyio
 import orjson
 from starlette import status
 from starlette.responses import JSONResponse
@@ -30,6 +32,8 @@ TOO_BIG = status.WS_1009_MESSAGE_TOO_BIG
 INTERNAL = status.WS_1011_INTERNAL_ERROR
 MAX_REASON_BYTES = 123  # RFC 6455 5.5: a control frame's payload is at most 125 bytes
 CONTROL_MESSAGE_BYTES = 4096  # after the first message, client messages are small
+START_TIMEOUT_S = 10.0  # the first message must come this soon after accept
+STALL_TIMEOUT_S = 15.0  # a client whose socket takes no message for this long is given up
 
 
 class Gone(Exception):
@@ -142,3 +146,44 @@ def parse_object(text: str | bytes, what: str) -> dict[str, Any]:
         problem = ProblemError(400, "malformed-message", f"{what} must be a JSON object")
         raise CloseRequest.from_problem(problem)
     return doc
+
+
+class Sender:
+    """Sends on one socket (text for ``str``, binary for ``bytes``) and remembers since when
+    a send has been waiting: a client that stopped reading blocks sends once the socket
+    buffers are full (uvicorn waits for the transport to drain)."""
+
+    def __init__(self, websocket: WebSocket) -> None:
+        self.websocket = websocket
+        self.blocked_since = 0.0
+
+    async def __call__(self, data: str | bytes) -> None:
+        self.blocked_since = anyio.current_time()
+        try:
+            if isinstance(data, bytes):
+                await self.websocket.send_bytes(data)
+            else:
+                await self.websocket.send_text(data)
+        except WebSocketDisconnect:
+            raise Gone() from None
+        finally:
+            self.blocked_since = 0.0
+
+
+async def watchdog(sender: Sender, give_up: Callable[[], None], stall_s: float = STALL_TIMEOUT_S) -> None:
+    """Call ``give_up`` once a send has been blocked for ``stall_s`` (then return). The close
+    frame could not get through either, so the session just ends and frees what it holds;
+    uvicorn keeps the socket until the kernel gives up on the peer."""
+    while True:
+        await anyio.sleep(min(1.0, stall_s / 4))
+        since = sender.blocked_since
+        if since and anyio.current_time() - since > stall_s:
+            give_up()
+            return
+
+
+async def first_message(websocket: WebSocket, max_bytes: int, what: str) -> str | bytes:
+    """The first message within START_TIMEOUT_S (1008 otherwise)."""
+    with anyio.move_on_after(START_TIMEOUT_S):
+        return await receive(websocket, max_bytes)
+    raise CloseRequest(POLICY, f"no {what} within {START_TIMEOUT_S:g} s")

@@ -13,7 +13,7 @@ import dataclasses
 import json
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from service.convert import parse_scenario
 from service.problems import FieldError, ProblemError, validation_problem
@@ -79,14 +79,15 @@ class DeviceOptions(Strict):
         default=None, gt=0, description="end the session after this long (wall clock); default and "
                                         "maximum: the server's max_device_session_s")
 
-    @model_validator(mode="after")
-    def _address(self) -> DeviceOptions:
-        if self.address not in (0x68, 0x69):
-            raise ValueError(f"address must be 104 (0x68) or 105 (0x69), got {self.address}")
-        return self
+    @field_validator("address")
+    @classmethod
+    def _address(cls, v: int) -> int:
+        if v not in (0x68, 0x69):
+            raise ValueError(f"must be 104 (0x68) or 105 (0x69), got {v}")
+        return v
 
 
-def _nest(problem: ProblemError, prefix: str) -> ProblemError:
+def _nest(problem: ProblemError, prefix: str, kind: str | None = None) -> ProblemError:
     """The same problem with every pointer under ``prefix`` (a member of the message)."""
     errors = [dataclasses.replace(e, pointer=prefix + (e.pointer or "")) for e in problem.errors]
     if errors:
@@ -95,7 +96,7 @@ def _nest(problem: ProblemError, prefix: str) -> ProblemError:
         detail = f"{first.pointer}: {first.detail}{more}"
     else:
         detail = f"{prefix or '/'}: {problem.detail}"
-    return ProblemError(problem.status, problem.kind, detail, errors, extra=problem.extra)
+    return ProblemError(problem.status, kind or problem.kind, detail, errors, extra=problem.extra)
 
 
 def _bad(pointer: str, detail: str, kind: str = "invalid-message") -> CloseRequest:
@@ -129,7 +130,8 @@ def model_from(model: type[Strict], raw: Any, prefix: str) -> Any:
     try:
         return model.model_validate_json(json.dumps(raw, allow_nan=True))
     except ValidationError as exc:
-        raise CloseRequest.from_problem(_nest(validation_problem(exc, raw), prefix)) from None
+        problem = _nest(validation_problem(exc, raw), prefix, "invalid-options")
+        raise CloseRequest.from_problem(problem) from None
 
 
 def parse_start(doc: dict[str, Any]) -> tuple[Scenario, StreamOptions]:

@@ -19,7 +19,7 @@ from typing import Any
 
 import anyio
 import orjson
-from starlette.websockets import WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocket
 
 from service.batch import convert
 from service.convert import start_simulation
@@ -31,12 +31,15 @@ from service.ws.common import (
     CONTROL_MESSAGE_BYTES,
     INTERNAL,
     NORMAL,
-    POLICY,
+    STALL_TIMEOUT_S,
     CloseRequest,
     Gone,
+    Sender,
     close_with,
+    first_message,
     parse_object,
     receive,
+    watchdog,
 )
 from service.ws.engine import FrameSource, Stream, StreamEngine, StreamPlan
 from service.ws.frames import Frame, binary_layout, wire_columns
@@ -55,8 +58,6 @@ from sim_core import MODEL_VERSION
 
 log = logging.getLogger("imutwin.streams")
 
-START_TIMEOUT_S = 10.0
-STALL_TIMEOUT_S = 15.0
 _JSON_FLOAT_BYTES = 25  # longest shortest-round-trip float64 text, plus its comma
 _JSON_INT_BYTES = 7
 
@@ -167,21 +168,6 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
             await stream.send_json({"type": "pong", "id": doc.get("id"), "samples_sent": stream.samples_sent})
 
 
-def _sender(websocket: WebSocket, stalled: list[float]) -> Any:
-    async def send(data: str | bytes) -> None:
-        stalled[0] = anyio.current_time()
-        try:
-            if isinstance(data, bytes):
-                await websocket.send_bytes(data)
-            else:
-                await websocket.send_text(data)
-        except WebSocketDisconnect:
-            raise Gone() from None
-        finally:
-            stalled[0] = 0.0
-    return send
-
-
 async def serve_stream(
     websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine
 ) -> None:
@@ -198,15 +184,10 @@ async def serve_stream(
 
 
 async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine) -> None:
-    first: str | bytes | None = None
-    with anyio.move_on_after(START_TIMEOUT_S):
-        first = await receive(websocket, settings.max_message_bytes)
-    if first is None:
-        raise CloseRequest(POLICY, f"no start message within {START_TIMEOUT_S:g} s")
+    first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
     plan, source, frames = await engine.run_sync(partial(prepare, scenario, options, settings, metrics))
-    stalled = [0.0]
-    send = _sender(websocket, stalled)
+    send = Sender(websocket)
     stream = Stream(plan, source, send, metrics, engine.wake)
     stream.queue.extend(frames)
     await send(orjson.dumps(start_message(plan)).decode())
@@ -229,18 +210,14 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
                     outcome.setdefault("exc", exc)
                     tg.cancel_scope.cancel()
 
-            async def watchdog() -> None:
-                while True:
-                    await anyio.sleep(1.0)
-                    if stalled[0] and anyio.current_time() - stalled[0] > STALL_TIMEOUT_S:
-                        log.info("stream %s: the client took no message for %g s; giving up",
-                                 plan.stream_id, STALL_TIMEOUT_S)
-                        outcome.setdefault("exc", Gone())
-                        tg.cancel_scope.cancel()
-                        return
+            def give_up() -> None:
+                log.info("stream %s: the client took no message for %g s; giving up", plan.stream_id,
+                         STALL_TIMEOUT_S)
+                outcome.setdefault("exc", Gone())
+                tg.cancel_scope.cancel()
 
             tg.start_soon(run_receiver)
-            tg.start_soon(watchdog)
+            tg.start_soon(watchdog, send, give_up)
             tg.start_soon(run_sender)
     finally:
         engine.remove(stream)

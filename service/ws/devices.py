@@ -1,0 +1,283 @@
+"""A register-level device over a WebSocket: ``/v1/devices/{chip}`` (``mpu6050`` today).
+
+A session holds one :class:`~sim_core.chip.mpu6050_device.Mpu6050Device` built from the
+``open`` message's scenario (its motion, sensor, temperature and noise; the registers decide
+the chip settings, ``duration_s`` and ``output`` are not used). Its clock is ``realtime``
+(the device samples on the server's monotonic clock, caught up at each transaction and
+every ``SYNC_S`` in the background, so no transaction pays for a long idle span) or
+``simulated`` (device time moves only by ``advance`` requests, as a test rig with a
+simulated clock wants). Requests are answered one at a time, in order, in the encoding
+they came in: JSON text or compact binary. Each transaction runs in a worker thread (a
+catch-up is numpy work).
+
+JSON requests (``id``, optional, is echoed)::
+
+    {"op": "read", "reg": 59, "n": 14}             -> {"op": "read", "reg": 59, "data": [...], "t_s": ...}
+    {"op": "write", "reg": 107, "data": [0]}        -> {"op": "write", "reg": 107, "n": 1, "t_s": ...}
+    {"op": "fifo", "max": 1024}                     -> {"op": "fifo", "count": c, "data": [...], "t_s": ...}
+    {"op": "transfer", "segments": [{"write": [59]}, {"read": 6}]}
+                                                    -> {"op": "transfer", "reads": [[...]], "t_s": ...}
+    {"op": "advance", "seconds": 0.01} | {"op": "advance", "ticks": 10}  (simulated clock)
+    {"op": "status"}
+
+Binary requests (little-endian; a reply starts with the opcode | 0x80)::
+
+    0x01 READ     op u8, reg u8, n u16          -> 0x81, reg u8, n u16, n data bytes
+    0x02 WRITE    op u8, reg u8, 1..4096 bytes  -> 0x82, reg u8, n u16
+    0x03 ADVANCE  op u8, 0, 0, 0, seconds f64   -> 0x83, 0, 0, 0, t_s f64
+    0x04 TICKS    op u8, 0, 0, 0, n u32         -> 0x84, 0, 0, 0, t_s f64
+    0x05 STATUS   op u8, 0, 0, 0                -> 0x85, flags u8, fifo_count u16, t_s f64, samples u64
+                                                   (flags: bit 0 sampling, bit 1 interrupt pending)
+    0x06 FIFO     op u8, 0, max u16             -> 0x86, 0, n u16, n bytes popped from the FIFO
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from service.problems import FieldError, ProblemError
+from service.schemas.scenario import Scenario
+from service.ws.common import POLICY, CloseRequest
+from sim_core.chip.chain import Mpu6050Chain
+from sim_core.chip.mpu6050_device import REGISTER_FILE_BYTES, Mpu6050Device, Reg
+from sim_core.simulation import SampleBlock, SimulationConfig
+
+MAX_TRANSFER_BYTES = 4096  # one read or write
+MAX_SEGMENTS = 64
+MAX_ADVANCE_S = 60.0  # device time one request may add (a catch-up costs about 1 us per sample)
+MAX_ADVANCE_TICKS = 500_000
+REQUEST_BYTES = 64 * 1024  # a request message (a 4096-byte write as JSON fits)
+SYNC_S = 0.25  # a real-time device is caught up this often in the background
+DEFAULT_SCENARIO: dict[str, Any] = {"version": 1, "duration_s": 1.0}  # level, at rest, the typical part
+
+OP_READ, OP_WRITE, OP_ADVANCE, OP_TICKS, OP_STATUS, OP_FIFO = 1, 2, 3, 4, 5, 6
+REPLY = 0x80
+_U8_U8_U16 = struct.Struct("<BBH")
+_HEAD_F64 = struct.Struct("<BBBBd")
+_HEAD_U32 = struct.Struct("<BBBBI")
+_STATUS = struct.Struct("<BBHdQ")
+
+# chip name -> how to build its device (the path family /v1/devices/{chip})
+DeviceFactory = Callable[..., Mpu6050Device]
+CHIPS: dict[str, DeviceFactory] = {"mpu6050": Mpu6050Device.from_config}
+KNOWN_UNEMULATED = ("icm42688p", "bmi160", "lsm6dso")  # presets exist; register maps do not yet
+
+
+def _bad(pointer: str, detail: str) -> CloseRequest:
+    return CloseRequest.from_problem(ProblemError(422, "invalid-request", f"{pointer}: {detail}",
+                                                  [FieldError(detail=detail, pointer=pointer)]))
+
+
+def _int(doc: dict[str, Any], name: str, lo: int, hi: int, default: int | None = None) -> int:
+    v = doc.get(name, default)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise _bad(f"/{name}", f"must be an integer in {lo}..{hi}, got {v!r}")
+    return v
+
+
+def _data(v: Any, pointer: str, min_len: int = 1) -> bytes:
+    if not isinstance(v, list) or not min_len <= len(v) <= MAX_TRANSFER_BYTES:
+        raise _bad(pointer, f"must be a list of {min_len}..{MAX_TRANSFER_BYTES} byte values")
+    if not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in v):
+        raise _bad(pointer, "every byte must be an integer in 0..255")
+    return bytes(v)
+
+
+def device_config(scenario: Scenario, config: SimulationConfig) -> SimulationConfig:
+    """The scenario's config, checked for a register-level MPU-6050 (sampling 'chip')."""
+    if not isinstance(config.sampling, Mpu6050Chain):
+        raise _bad("/scenario/sensor/sampling",
+                   f"a device session needs sampling 'chip' (the register-level chain), got "
+                   f"{scenario.sensor.sampling!r}")
+    return config
+
+
+@dataclass
+class DeviceSession:
+    """One device and its limits; every method here runs in a worker thread."""
+
+    device: Mpu6050Device
+    clock: str  # 'realtime' or 'simulated'
+    max_device_time_s: float
+
+    @classmethod
+    def build(cls, chip: str, config: SimulationConfig, *, seed: int, address: int, clock: str,
+              max_device_time_s: float, on_samples: Callable[[float], None]) -> DeviceSession:
+        def observe(block: SampleBlock, _settings: Any) -> None:
+            on_samples(block.n)
+
+        dev = CHIPS[chip](config, seed=seed, address=address,
+                               time_fn=time.monotonic if clock == "realtime" else None, observer=observe)
+        return cls(device=dev, clock=clock, max_device_time_s=max_device_time_s)
+
+    # --- operations (shared by both encodings) ---
+
+    def read(self, reg: int, n: int) -> bytes:
+        return self.device.read_registers(reg, n)
+
+    def write(self, reg: int, data: bytes) -> None:
+        self.device.write_registers(reg, data)
+
+    def fifo(self, max_n: int) -> tuple[int, bytes]:
+        """FIFO_COUNT (big-endian, 0x72..0x73), then up to ``max_n`` bytes of FIFO_R_W: the
+        two transactions a driver makes."""
+        count = int.from_bytes(self.device.read_registers(Reg.FIFO_COUNTH, 2), "big")
+        n = min(count, max_n)
+        return count, self.device.read_registers(Reg.FIFO_R_W, n) if n else b""
+
+    def transfer(self, segments: list[bytes | int]) -> list[bytes]:
+        return self.device.i2c_transfer(segments)
+
+    def _check_advance(self, seconds: float) -> None:
+        if self.clock != "simulated":
+            raise CloseRequest.from_problem(ProblemError(
+                422, "invalid-request", "advance needs clock 'simulated'; this device follows the wall "
+                                        "clock"))
+        limit = self.max_device_time_s
+        if self.device.now_s + seconds > limit:
+            detail = (f"the device is at {self.device.now_s:.6g} s; advancing {seconds:g} s passes the "
+                      f"device-time limit of {limit:g} s")
+            raise CloseRequest(POLICY, f"advance past the device-time limit of {limit:g} s",
+                               ProblemError(422, "device-time-limit", detail))
+
+    def advance(self, seconds: float) -> float:
+        self._check_advance(seconds)
+        self.device.advance(seconds)
+        return self.device.now_s
+
+    def advance_ticks(self, n: int) -> float:
+        period = self.device.sample_period_s
+        self._check_advance(n * (period if math.isfinite(period) else
+                                 1.0 / (self.device.settings.output_rate_hz)))
+        self.device.advance_ticks(n)
+        return self.device.now_s
+
+    def sync(self) -> None:
+        self.device.sync()
+
+    def status(self) -> dict[str, Any]:
+        d = self.device
+        d.sync()
+        period = d.sample_period_s
+        return {"t_s": d.now_s, "sampling": d.sampling,
+                "sample_period_s": period if math.isfinite(period) else None, "fifo_count": d.fifo_count,
+                "samples_taken": d.samples_taken,
+                "interrupt_pending": d.interrupt_pending}
+
+    # --- JSON ---
+
+    def handle_json(self, doc: dict[str, Any]) -> dict[str, Any]:
+        """One JSON request -> its reply (1008 CloseRequest for a bad one)."""
+        op = doc.get("op")
+        allowed = {"read": {"reg", "n"}, "write": {"reg", "data"}, "fifo": {"max"},
+                   "transfer": {"segments"}, "advance": {"seconds", "ticks"}, "status": set()}
+        if op not in allowed:
+            raise _bad("/op", f"unknown op {op!r}; ops: {', '.join(allowed)}")
+        extra = sorted(set(doc) - allowed[op] - {"op", "id"})
+        if extra:
+            raise _bad(f"/{extra[0]}", f"unknown member for op {op!r}")
+        out: dict[str, Any] = {"op": op}
+        if "id" in doc:
+            out["id"] = doc["id"]
+        if op == "read":
+            reg = _int(doc, "reg", 0, REGISTER_FILE_BYTES - 1)
+            out |= {"reg": reg, "data": list(self.read(reg, _int(doc, "n", 1, MAX_TRANSFER_BYTES)))}
+        elif op == "write":
+            reg = _int(doc, "reg", 0, REGISTER_FILE_BYTES - 1)
+            data = _data(doc.get("data"), "/data")
+            self.write(reg, data)
+            out |= {"reg": reg, "n": len(data)}
+        elif op == "fifo":
+            count, data = self.fifo(_int(doc, "max", 0, MAX_TRANSFER_BYTES, MAX_TRANSFER_BYTES))
+            out |= {"count": count, "data": list(data)}
+        elif op == "transfer":
+            out["reads"] = [list(r) for r in self.transfer(self._segments(doc.get("segments")))]
+        elif op == "advance":
+            if ("seconds" in doc) == ("ticks" in doc):
+                raise _bad("/seconds", "give seconds or ticks (one of them)")
+            if "ticks" in doc:
+                self.advance_ticks(_int(doc, "ticks", 0, MAX_ADVANCE_TICKS))
+            else:
+                s = doc["seconds"]
+                if isinstance(s, bool) or not isinstance(s, int | float) or not 0 <= s <= MAX_ADVANCE_S:
+                    raise _bad("/seconds", f"must be a number in 0..{MAX_ADVANCE_S:g}, got {s!r}")
+                self.advance(float(s))
+            out["samples_taken"] = self.device.samples_taken
+        else:
+            out |= self.status()
+            return out
+        out["t_s"] = self.device.now_s
+        return out
+
+    @staticmethod
+    def _segments(v: Any) -> list[bytes | int]:
+        if not isinstance(v, list) or not 1 <= len(v) <= MAX_SEGMENTS:
+            raise _bad("/segments", f"must be a list of 1..{MAX_SEGMENTS} segments")
+        out: list[bytes | int] = []
+        for i, seg in enumerate(v):
+            if isinstance(seg, dict) and set(seg) == {"write"}:
+                out.append(_data(seg["write"], f"/segments/{i}/write", 0))  # empty: an address probe
+            elif isinstance(seg, dict) and set(seg) == {"read"}:
+                out.append(_int(seg, "read", 0, MAX_TRANSFER_BYTES))
+            else:
+                raise _bad(f"/segments/{i}", 'a segment is {"write": [bytes]} or {"read": n}')
+        return out
+
+    # --- binary ---
+
+    def handle_binary(self, data: bytes) -> bytes:
+        """One binary request -> its reply (1008 CloseRequest for a bad one)."""
+        if len(data) < 3:
+            raise _binary_error(f"a request has at least 3 bytes, got {len(data)}")
+        op = data[0]
+        if op == OP_READ:
+            if len(data) != 4:
+                raise _binary_error(f"READ is 4 bytes, got {len(data)}")
+            _, reg, n = _U8_U8_U16.unpack_from(data)
+            if reg >= REGISTER_FILE_BYTES or not 1 <= n <= MAX_TRANSFER_BYTES:
+                raise _binary_error(f"READ is 4 bytes, reg 0..127, n 1..{MAX_TRANSFER_BYTES}")
+            return _U8_U8_U16.pack(REPLY | op, reg, n) + self.read(reg, n)
+        if op == OP_WRITE:
+            reg, payload = data[1], data[2:]
+            if reg >= REGISTER_FILE_BYTES or not 1 <= len(payload) <= MAX_TRANSFER_BYTES:
+                raise _binary_error(f"WRITE is op, reg 0..127, then 1..{MAX_TRANSFER_BYTES} bytes")
+            self.write(reg, payload)
+            return _U8_U8_U16.pack(REPLY | op, reg, len(payload))
+        if op == OP_ADVANCE:
+            if len(data) != _HEAD_F64.size:
+                raise _binary_error("ADVANCE is 12 bytes: op, 3 zero bytes, seconds f64")
+            seconds = _HEAD_F64.unpack(data)[4]
+            if not (math.isfinite(seconds) and 0 <= seconds <= MAX_ADVANCE_S):
+                raise _binary_error(f"ADVANCE seconds must be in 0..{MAX_ADVANCE_S:g}")
+            return _HEAD_F64.pack(REPLY | op, 0, 0, 0, self.advance(seconds))
+        if op == OP_TICKS:
+            if len(data) != _HEAD_U32.size:
+                raise _binary_error("TICKS is 8 bytes: op, 3 zero bytes, n u32")
+            n = _HEAD_U32.unpack(data)[4]
+            if n > MAX_ADVANCE_TICKS:
+                raise _binary_error(f"TICKS n must be at most {MAX_ADVANCE_TICKS}")
+            return _HEAD_F64.pack(REPLY | op, 0, 0, 0, self.advance_ticks(n))
+        if op == OP_STATUS:
+            if len(data) != 4:
+                raise _binary_error("STATUS is 4 bytes: op, 3 zero bytes")
+            st = self.status()
+            flags = (1 if st["sampling"] else 0) | (2 if st["interrupt_pending"] else 0)
+            return _STATUS.pack(REPLY | op, flags, st["fifo_count"], st["t_s"], st["samples_taken"])
+        if op == OP_FIFO:
+            if len(data) != 4:
+                raise _binary_error(f"FIFO is 4 bytes, got {len(data)}")
+            _, _, max_n = _U8_U8_U16.unpack_from(data)
+            if max_n > MAX_TRANSFER_BYTES:
+                raise _binary_error(f"FIFO is 4 bytes, max 0..{MAX_TRANSFER_BYTES}")
+            _, got = self.fifo(max_n)
+            return _U8_U8_U16.pack(REPLY | op, 0, len(got)) + got
+        raise _binary_error(f"unknown opcode 0x{op:02x}")
+
+
+def _binary_error(detail: str) -> CloseRequest:
+    return CloseRequest.from_problem(ProblemError(422, "invalid-request", f"binary request: {detail}"))

@@ -1,0 +1,306 @@
+"""``/v1/devices/mpu6050`` through a real uvicorn (see tests/test_ws_streams.py): register
+semantics over the socket, byte for byte what sim_core's Mpu6050Device returns in process,
+in JSON and in the binary encoding; a smbus-style driver over the network; the clocks, the
+limits and the refusals."""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import ExitStack
+from typing import Any
+
+import numpy as np
+import pytest
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import ClientConnection
+
+from service.convert import parse_scenario, scenario_to_config
+from service.settings import Settings
+from sim_core.chip.bus import VirtualSMBus
+from sim_core.chip.mpu6050_device import Mpu6050Device
+from tests.test_ws_streams import RECV_S, LiveServer, closed, live_server, open_ws
+
+PATH = "/v1/devices/mpu6050"
+SETTINGS = Settings(max_devices=2, max_device_session_s=30.0, max_stream_duration_s=150.0,
+                    log_level="warning")
+WHO_AM_I, PWR_MGMT_1, SMPLRT_DIV, CONFIG, GYRO_CONFIG, ACCEL_CONFIG = 0x75, 0x6B, 0x19, 0x1A, 0x1B, 0x1C
+FIFO_EN, USER_CTRL, FIFO_COUNTH, FIFO_R_W, ACCEL_XOUT_H = 0x23, 0x6A, 0x72, 0x74, 0x3B
+
+SCENARIO: dict[str, Any] = {
+    "version": 1, "duration_s": 1.0, "seed": 77,
+    "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 40.0, "roll_rate_dps": -15.0}},
+}
+
+
+@pytest.fixture(scope="module")
+def srv() -> Iterator[LiveServer]:
+    with live_server(SETTINGS) as s:
+        yield s
+
+
+def open_device(ws: ClientConnection, **open_msg: Any) -> dict[str, Any]:
+    ws.send(json.dumps({"type": "open", **open_msg}))
+    ready = json.loads(ws.recv(timeout=RECV_S))
+    assert ready["type"] == "ready", ready
+    return ready
+
+
+def req(ws: ClientConnection, **msg: Any) -> dict[str, Any]:
+    ws.send(json.dumps(msg))
+    out = json.loads(ws.recv(timeout=RECV_S))
+    assert out["op"] == msg["op"], out
+    return out
+
+
+def breq(ws: ClientConnection, data: bytes) -> bytes:
+    ws.send(data)
+    out = ws.recv(timeout=RECV_S)
+    assert isinstance(out, bytes) and out[0] == data[0] | 0x80, out
+    return out
+
+
+def local_device(scenario: dict[str, Any]) -> Mpu6050Device:
+    conv = scenario_to_config(parse_scenario(json.dumps(scenario)))
+    return Mpu6050Device.from_config(conv.config, seed=conv.seed)
+
+
+def _driver_session(read: Any, write: Any, advance: Any) -> list[bytes]:
+    """The same register traffic, against any device: wake, configure, burst reads, FIFO,
+    reset. ``read(reg, n) -> bytes``, ``write(reg, bytes)``, ``advance(ticks)``."""
+    out = [read(WHO_AM_I, 1), read(PWR_MGMT_1, 1)]
+    write(PWR_MGMT_1, bytes([0x00]))  # wake
+    write(SMPLRT_DIV, bytes([9, 3, 1 << 3, 2 << 3]))  # 100 Hz, DLPF 3, +/-500 deg/s, +/-8 g (a burst)
+    out.append(read(SMPLRT_DIV, 4))
+    advance(5)
+    out.append(read(ACCEL_XOUT_H, 14))  # one sampling instant: accel, temperature, gyro
+    write(FIFO_EN, bytes([0x78]))  # accel + gyro xyz: 12 bytes per sample
+    write(USER_CTRL, bytes([0x40 | 0x04]))  # FIFO on, reset
+    advance(10)
+    out.append(read(FIFO_COUNTH, 2))
+    out.append(read(FIFO_R_W, 120))
+    out.append(read(FIFO_COUNTH, 2))
+    write(PWR_MGMT_1, bytes([0x80]))  # DEVICE_RESET
+    out += [read(PWR_MGMT_1, 1), read(GYRO_CONFIG, 1), read(FIFO_COUNTH, 2)]
+    return out
+
+
+def test_register_session_is_the_in_process_device_byte_for_byte(srv):
+    local = local_device(SCENARIO)
+    want = _driver_session(local.read_registers, local.write_registers, local.advance_ticks)
+    assert want[0] == b"\x68" and want[1] == b"\x40"  # WHO_AM_I; asleep after power-on
+    assert want[2] == bytes([9, 3, 8, 16])
+    az = struct.unpack(">h", want[3][4:6])[0]
+    assert abs(az - 4096) < 200  # +/-8 g: 4096 LSB per g, +1 g on Z when level
+    assert want[4] == (120).to_bytes(2, "big") and len(want[5]) == 120 and want[6] == b"\x00\x00"
+    assert want[7:] == [b"\x40", b"\x00", b"\x00\x00"]  # reset: asleep, ranges back to 0, FIFO empty
+
+    with open_ws(srv, PATH) as ws:
+        ready = open_device(ws, scenario=SCENARIO)
+        assert ready["who_am_i"] == 0x68 and ready["address"] == 0x68 and ready["clock"] == "simulated"
+        assert ready["seed"] == 77 and ready["fifo_bytes"] == 1024
+
+        def read(reg: int, n: int) -> bytes:
+            r = req(ws, op="read", reg=reg, n=n, id=f"r{reg}")
+            assert r["reg"] == reg and r["id"] == f"r{reg}"
+            return bytes(r["data"])
+
+        def write(reg: int, data: bytes) -> None:
+            assert req(ws, op="write", reg=reg, data=list(data))["n"] == len(data)
+
+        def advance(ticks: int) -> None:
+            req(ws, op="advance", ticks=ticks)
+
+        got = _driver_session(read, write, advance)
+    assert got == want
+
+
+def test_binary_encoding_is_the_same_device(srv):
+    local = local_device(SCENARIO)
+    want = _driver_session(local.read_registers, local.write_registers, local.advance_ticks)
+    with open_ws(srv, PATH) as ws:
+        open_device(ws, scenario=SCENARIO)
+
+        def read(reg: int, n: int) -> bytes:
+            out = breq(ws, struct.pack("<BBH", 1, reg, n))
+            assert struct.unpack_from("<BBH", out) == (0x81, reg, n)
+            return out[4:]
+
+        def write(reg: int, data: bytes) -> None:
+            assert struct.unpack("<BBH", breq(ws, bytes([2, reg]) + data)) == (0x82, reg, len(data))
+
+        def advance(ticks: int) -> None:
+            breq(ws, struct.pack("<BBBBI", 4, 0, 0, 0, ticks))
+
+        got = _driver_session(read, write, advance)
+        op, flags, fifo, t_s, samples = struct.unpack("<BBHdQ", breq(ws, bytes([5, 0, 0, 0])))
+        assert (op, flags & 1, fifo) == (0x85, 0, 0)  # after the reset: asleep, FIFO empty
+        # the first tick at 100 Hz keeps the 8 kHz schedule's next tick: 0.125 ms + 14 x 10 ms
+        assert samples == local.samples_taken == 15 and t_s == local.now_s == pytest.approx(0.140125)
+        out = breq(ws, struct.pack("<BBBBd", 3, 0, 0, 0, 0.5))
+        assert struct.unpack("<BBBBd", out)[4] == pytest.approx(0.640125)
+    assert got == want
+
+
+def test_fifo_op_and_status(srv):
+    with open_ws(srv, PATH) as ws:
+        open_device(ws, scenario=SCENARIO)
+        req(ws, op="write", reg=CONFIG, data=[3])  # 1 kHz output
+        req(ws, op="write", reg=FIFO_EN, data=[0x08])  # accel only: 6 bytes per sample
+        req(ws, op="write", reg=USER_CTRL, data=[0x40])
+        req(ws, op="write", reg=PWR_MGMT_1, data=[0])  # wake: the first sample 1 ms later
+        st = req(ws, op="status")
+        assert st["sampling"] and st["sample_period_s"] == pytest.approx(1e-3) and st["fifo_count"] == 0
+        adv = req(ws, op="advance", seconds=0.0105)  # ticks at 1, 2, ... 10 ms
+        assert adv["t_s"] == pytest.approx(0.0105) and adv["samples_taken"] == 10
+        f = req(ws, op="fifo", max=36)
+        assert f["count"] == 60 and len(f["data"]) == 36
+        accel = np.frombuffer(bytes(f["data"]), ">i2").reshape(6, 3)
+        assert np.all(np.abs(accel[:, 2] - 16384) < 400)  # +/-2 g, level: +1 g on Z
+        f = req(ws, op="fifo")
+        assert f["count"] == 24 and len(f["data"]) == 24
+        assert req(ws, op="status")["fifo_count"] == 0
+        fifo = breq(ws, struct.pack("<BBH", 6, 0, 100))
+        assert struct.unpack_from("<BBH", fifo) == (0x86, 0, 0)
+        st = req(ws, op="status")
+        assert st["interrupt_pending"] is False and st["samples_taken"] == 10
+
+
+class RemoteMpu6050:
+    """An I2C target (sim_core.chip.bus.I2CTarget) whose transactions run on the service:
+    hang it on a VirtualSMBus or VirtualI2C and a driver runs against the twin remotely."""
+
+    def __init__(self, ws: ClientConnection, address: int = 0x68) -> None:
+        self.ws = ws
+        self.address = address
+
+    def i2c_transfer(self, segments: Sequence[bytes | bytearray | memoryview | int]) -> list[bytes]:
+        segs = [{"read": s} if isinstance(s, int) else {"write": list(bytes(s))} for s in segments]
+        self.ws.send(json.dumps({"op": "transfer", "segments": segs}))
+        return [bytes(r) for r in json.loads(self.ws.recv(timeout=RECV_S))["reads"]]
+
+
+def test_an_smbus_driver_runs_against_the_remote_device(srv):
+    with open_ws(srv, PATH) as ws:
+        open_device(ws, scenario={**SCENARIO, "motion": {"attitude": {"type": "static"}}}, address=0x69)
+        bus = VirtualSMBus(1, devices=[RemoteMpu6050(ws, 0x69)])
+        bus.write_quick(0x69)  # probe
+        assert bus.read_byte_data(0x69, WHO_AM_I) == 0x68  # WHO_AM_I is 0x68 at either address
+        bus.write_byte_data(0x69, PWR_MGMT_1, 0)
+        bus.write_byte_data(0x69, CONFIG, 3)
+        req(ws, op="advance", ticks=3)
+        raw = bytes(bus.read_i2c_block_data(0x69, ACCEL_XOUT_H, 14))
+        ax, ay, az, temp, gx, gy, gz = struct.unpack(">7h", raw)
+        assert abs(az / 16384 - 1.0) < 0.05 and abs(ax / 16384) < 0.05 and abs(ay / 16384) < 0.05
+        assert abs(gx / 131) < 5 and abs(gy / 131) < 5 and abs(gz / 131) < 5  # deg/s, at rest
+        assert 20 < temp / 340 + 36.53 < 30  # the scenario's 25 degC
+        with pytest.raises(OSError):
+            bus.read_byte_data(0x68, WHO_AM_I)  # nothing at 0x68 on this bus
+
+
+def test_realtime_clock_samples_on_the_wall_clock(srv):
+    with open_ws(srv, PATH) as ws:
+        ready = open_device(ws, clock="realtime")
+        assert ready["clock"] == "realtime" and ready["max_device_time_s"] is None
+        req(ws, op="write", reg=PWR_MGMT_1, data=[0])
+        req(ws, op="write", reg=CONFIG, data=[3])  # 1 kHz
+        t0 = req(ws, op="status")
+        time.sleep(0.4)
+        t1 = req(ws, op="status")
+        dt, dn = t1["t_s"] - t0["t_s"], t1["samples_taken"] - t0["samples_taken"]
+        assert 0.35 < dt < 1.5 and abs(dn - 1000 * dt) <= 3  # 1 kHz against the device's own clock
+        ws.send(json.dumps({"op": "advance", "seconds": 0.1}))
+        got, code, reason = closed(ws)
+    assert code == 1008 and "simulated" in reason
+    assert got[-1]["type"] == "error"
+
+
+def test_session_time_limit(srv):
+    with open_ws(srv, PATH) as ws:
+        ready = open_device(ws, time_limit_s=0.5)
+        assert ready["time_limit_s"] == 0.5
+        t = time.monotonic()
+        got, code, reason = closed(ws, within_s=5.0)
+    assert 0.4 < time.monotonic() - t < 3.0
+    assert got[-1]["type"] == "end" and got[-1]["reason"] == "time_limit"
+    assert code == 1000 and "time limit" in reason
+
+
+def test_device_time_limit_in_simulated_mode(srv):
+    with open_ws(srv, PATH) as ws:
+        open_device(ws)
+        req(ws, op="advance", seconds=60.0)  # asleep: the world waits, nothing to compute
+        req(ws, op="advance", seconds=60.0)
+        ws.send(json.dumps({"op": "advance", "seconds": 60.0}))  # 180 s > 150 s
+        got, code, reason = closed(ws)
+    assert code == 1008 and "device-time limit" in reason
+    assert got[-1]["problem"]["type"].endswith(":device-time-limit")
+
+
+@pytest.mark.parametrize(("message", "pointer"), [
+    ({"op": "peek", "reg": 1}, "/op"),
+    ({"op": "read", "reg": 200, "n": 1}, "/reg"),
+    ({"op": "read", "reg": 1, "n": 0}, "/n"),
+    ({"op": "read", "reg": 1, "n": 1, "extra": True}, "/extra"),
+    ({"op": "write", "reg": 1, "data": [256]}, "/data"),
+    ({"op": "transfer", "segments": [{"wrote": [1]}]}, "/segments/0"),
+    ({"op": "advance", "seconds": 61}, "/seconds"),
+    ({"op": "advance"}, "/seconds"),
+])
+def test_bad_json_requests_close_1008(srv, message, pointer):
+    with open_ws(srv, PATH) as ws:
+        open_device(ws)
+        ws.send(json.dumps(message))
+        got, code, reason = closed(ws)
+    assert code == 1008 and reason
+    assert got[-1]["type"] == "error" and got[-1]["problem"]["pointer"] == pointer
+
+
+@pytest.mark.parametrize("data", [b"\x09\x00\x00\x00", b"\x01\x3b", b"\x01\x80\x01\x00", b"\x03\x00\x00\x00"])
+def test_bad_binary_requests_close_1008(srv, data):
+    with open_ws(srv, PATH) as ws:
+        open_device(ws)
+        ws.send(data)
+        got, code, reason = closed(ws)
+    assert code == 1008 and reason.startswith("binary request:")
+
+
+@pytest.mark.parametrize(("open_msg", "pointer"), [
+    ({"address": 0x70}, "/address"),
+    ({"clock": "fast"}, "/clock"),
+    ({"time_limit_s": 1e6}, "/time_limit_s"),
+    ({"scenario": {**SCENARIO, "sensor": {"sampling": "ideal", "ideal_rate_hz": 100}}},
+     "/scenario/sensor/sampling"),
+    ({"scenario": {"version": 2, "duration_s": 1}}, "/scenario/version"),
+])
+def test_bad_open_messages_close_1008(srv, open_msg, pointer):
+    with open_ws(srv, PATH) as ws:
+        ws.send(json.dumps({"type": "open", **open_msg}))
+        got, code, reason = closed(ws)
+    assert code == 1008
+    problem = got[-1]["problem"]
+    assert problem["pointer"] == pointer and reason.startswith(pointer), (problem, reason)
+
+
+@pytest.mark.parametrize(("path", "hint"), [("/v1/devices/bmi160", "not emulated yet"),
+                                            ("/v1/devices/nope", "emulated: mpu6050")])
+def test_unknown_chips_are_refused_before_accept(srv, path, hint):
+    with pytest.raises(InvalidStatus) as info, open_ws(srv, path):
+        pass
+    resp = info.value.response
+    assert resp.status_code == 404 and hint in json.loads(resp.body)["detail"]
+
+
+def test_device_limit_and_gauge(srv):
+    assert srv.wait_gauge("imutwin_active_devices", 0) == 0
+    with ExitStack() as stack:
+        for _ in range(2):
+            open_device(stack.enter_context(open_ws(srv, PATH)))
+        assert srv.gauge("imutwin_active_devices") == 2
+        with pytest.raises(InvalidStatus) as info, open_ws(srv, PATH):
+            pass
+        assert info.value.response.status_code == 429
+        assert "2 devices are open" in json.loads(info.value.response.body)["detail"]
+    assert srv.wait_gauge("imutwin_active_devices", 0) == 0
