@@ -913,10 +913,13 @@ def analyze_recording(
     Returns:
         ``dict`` with ``schema``, ``version``, ``model_version``, ``source``, ``kind``,
         ``fs_hz``, ``n_samples``, ``duration_s``, ``chip``, ``conventions``, ``warnings``,
-        ``gyro`` and ``accel`` (bias, std, Allan curves with confidence bounds and the fitted
-        asymptotes, IEEE 952 noise terms with their tau regions and resolved flags, the
-        simulator model fit, the temperature slope), ``poses``, ``accel_calibration``,
-        ``gyro_g_sensitivity`` (multi-pose only, else null) and ``scenario``: a ready
+        ``gyro`` and ``accel`` (bias, mean, std, Allan curves with confidence bounds and the
+        fitted asymptotes, IEEE 952 noise terms with their tau regions and resolved flags,
+        the simulator model fit, the temperature slope, ``count_step``: the smallest step
+        the raw counts move by, or null), ``poses``, ``accel_calibration``,
+        ``gyro_g_sensitivity`` (multi-pose only, else null; the calibration's ``full`` holds
+        the 9-parameter fit when there are enough poses to claim it, ``full_unclaimed`` the
+        same solve, for transparency, when there are not) and ``scenario``: a ready
         ``sensor`` section of a scenario (edge field names of :mod:`sim_core.edge`).
         Values a recording cannot resolve are ``null`` with a reason. Units are in the
         field names.
@@ -952,6 +955,11 @@ def analyze_recording(
         if temp.shape != (x.shape[0],) or not np.all(np.isfinite(temp)):
             raise ValueError(f"temp_degc must be finite with shape ({x.shape[0]},), got {temp.shape}")
     settings = chip if chip is not None else Mpu6050Settings()
+    steps: list[int | None] = [None] * 6
+    if units == "counts" and np.all(x == np.round(x)):
+        # the smallest step the counts move by (gcd of their differences from the first sample)
+        d = np.abs(x - x[0]).astype(np.int64)
+        steps = [int(np.gcd.reduce(d[:, c])) or None for c in range(6)]
     if units == "counts":
         accel = x[:, :3] * (STANDARD_GRAVITY_M_S2 / MPU6050.accel_lsb(settings.afs_sel))
         gyro = x[:, 3:] * (DEG / MPU6050.gyro_lsb(settings.fs_sel))
@@ -994,10 +1002,15 @@ def analyze_recording(
         warnings.append(f"multi-pose recording: the Allan analysis uses the longest static pose "
                         f"({longest.n_samples / fs:.1f} s from t = {longest.t_start_s:.1f} s)")
     pairs: tuple[tuple[Sensor, Array], ...] = (("gyro", gyro), ("accel", accel))
-    for sensor, rate in pairs:
+    for (sensor, rate), step in zip(pairs, (steps[3:], steps[:3]), strict=True):
         report[sensor] = _sensor_section(
             sensor, rate[seg], fs, temp[seg] if temp is not None else None,
             rest_bias=(sensor == "gyro"))
+        report[sensor]["count_step"] = step
+        if any(v is not None and v > 1 for v in step):
+            warnings.append(f"{sensor} counts move in steps of {step} (x, y, z): the effective resolution "
+                            "is that many LSB; the simulator's ADC rounds to 1 LSB (a negligible "
+                            "difference in noise, a visible one in histograms)")
     report["poses"] = None
     report["accel_calibration"] = None
     report["gyro_g_sensitivity"] = None
@@ -1180,8 +1193,12 @@ def _accel_calibration_json(
         out["full"] = None
         out["misalignment_resolved"] = [False, False, False]
         out["misalignment_note"] = (
-            f"not fitted: {n} poses leave {n - 9} residual degree(s) of freedom for 9 parameters "
+            f"not claimed: {n} poses leave {n - 9} residual degree(s) of freedom for 9 parameters "
             f"(at least {9 + _MIN_RESIDUAL_DOF} poses needed, tilted in the x-y, y-z and x-z planes)")
+        if n >= 10:
+            # shown for transparency (what the 9-parameter solve says), never used
+            attempt = fit_accel_calibration(am, sigma_m_s2=sigma, g_m_s2=g_m_s2, with_misalignment=True)
+            out["full_unclaimed"] = _calib_json(attempt)
     return out
 
 

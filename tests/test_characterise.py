@@ -332,7 +332,10 @@ def test_real_multi_pose_recording() -> None:
 def test_real_rest_recording_against_dataset_readme() -> None:
     raw = packaged_raw("mpu6050-rest-100hz")
     report = analyze_recording(raw.data, fs_hz=100.0, chip=REC_SETTINGS, source="packaged")
-    assert report["kind"] == "rest" and report["warnings"] == []
+    assert report["kind"] == "rest"
+    # this part's accelerometer counts are all multiples of 4 (14 effective bits at +/-2 g)
+    assert report["accel"]["count_step"] == [4, 4, 4] and report["gyro"]["count_step"] == [1, 1, 1]
+    assert len(report["warnings"]) == 1 and "steps of [4, 4, 4]" in report["warnings"][0]
     json.dumps(report, allow_nan=False)
     arw = [report["gyro"]["noise_terms"][a]["arw_deg_rth"]["value"] for a in AXES]
     vrw = [report["accel"]["noise_terms"][a]["vrw_m_s_rth"]["value"] for a in AXES]
