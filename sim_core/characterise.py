@@ -989,7 +989,7 @@ def analyze_recording(
             "name": "mpu6050", "fs_sel": chip.fs_sel, "afs_sel": chip.afs_sel,
             "dlpf_cfg": chip.dlpf_cfg, "smplrt_div": chip.smplrt_div,
             "output_rate_hz": chip.output_rate_hz},
-        "conventions": _CONVENTIONS,
+        "conventions": dict(_CONVENTIONS),
         "warnings": warnings,
     }
     if kind == "rest":
