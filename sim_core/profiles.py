@@ -205,8 +205,8 @@ class Profile:
         single = len(self.segments) == 1 and math.isinf(self.duration_s)
         if single and tb["kind"][0] == _SLOPE and t.size and float(t.min()) >= 0.0:
             # the paper's constant-rate law: one endless slope, no segment lookup
-            slope = float(tb["slope"][0])
-            return self.initial + slope * t, np.full(t.shape, slope), d2
+            k = float(tb["slope"][0])
+            return self.initial + k * t, np.full(t.shape, k), d2
         if single and tb["kind"][0] == _SINE:
             # the common vibration / oscillation case: no segment lookup
             amp, om = tb["amp"][0], tb["omega"][0]
