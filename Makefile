@@ -32,6 +32,7 @@ openapi: $(STAMP)
 
 docs: $(STAMP)
 	$(PY) tools/plot_dlpf.py
+	$(PY) tools/validation_report.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -207,6 +207,19 @@ def slow_decimation(params: NoiseParams, fs_hz: float) -> int:
     return d
 
 
+def _averaged_gm_sigma(sigma: Array, dt_s: float, tc_s: float) -> Array:
+    """Sigma of a Gauss-Markov process averaged over each sample interval ``dt_s``.
+
+    ``var_avg = var * 2 (x - 1 + exp(-x)) / x^2`` with ``x = dt / Tc``: 1 for a slow process,
+    ``2 Tc / dt`` for one much faster than the sampling. Without it a term faster than the
+    sample rate would alias into white noise at its full variance (a sampler sees the average
+    over its interval, not an instantaneous value).
+    """
+    x = dt_s / tc_s
+    factor = 1.0 - x / 3.0 + x * x / 12.0 if x < 1e-3 else 2.0 * (x - 1.0 + math.exp(-x)) / (x * x)
+    return sigma * math.sqrt(factor)
+
+
 def slow_terms(params: NoiseParams, fs_hz: float, stream_base: int) -> tuple[_SlowTerm, ...]:
     """The slow processes of ``params`` at the slow rate ``fs_hz / slow_decimation``."""
     dt = slow_decimation(params, fs_hz) / fs_hz
@@ -216,12 +229,12 @@ def slow_terms(params: NoiseParams, fs_hz: float, stream_base: int) -> tuple[_Sl
         tcs, var1 = flicker_terms(params.bi_tau_min_s, params.bi_tau_max_s)
         sig = 0.664 * bi * math.sqrt(var1)
         for i, tc in enumerate(tcs):
-            terms.append(_SlowTerm(sigma=sig, phi=math.exp(-dt / tc), stream=stream_base + 10 + i,
-                                   walk=False))
+            terms.append(_SlowTerm(sigma=_averaged_gm_sigma(sig, dt, float(tc)), phi=math.exp(-dt / tc),
+                                   stream=stream_base + 10 + i, walk=False))
     gm = np.asarray(params.gm_sigma)
     if np.any(gm):
-        terms.append(_SlowTerm(sigma=gm, phi=math.exp(-dt / params.gm_tau_s), stream=stream_base + 3,
-                               walk=False))
+        terms.append(_SlowTerm(sigma=_averaged_gm_sigma(gm, dt, params.gm_tau_s),
+                               phi=math.exp(-dt / params.gm_tau_s), stream=stream_base + 3, walk=False))
     rrw = np.asarray(params.rrw)
     if np.any(rrw):
         terms.append(_SlowTerm(sigma=rrw * math.sqrt(dt), phi=1.0, stream=stream_base + 2, walk=True))
@@ -359,9 +372,17 @@ class NoiseRecording:
                 "record at the output rate or choose settings that give it"
             )
 
-    def start_offset(self, seed: int, stream: int) -> int:
-        """Seeded playback start sample."""
-        return int(np.random.default_rng([stream, 0, seed]).integers(0, self.n_samples))
+    def start_offset(self, seed: int, stream: int, n_needed: int | None = None) -> int:
+        """Seeded playback start sample.
+
+        When the run needs no more than the recording holds (``n_needed``), the start is
+        drawn so that playback never wraps: a wrap joins two distant parts of a drifting
+        record with a step. Longer runs must wrap, and start anywhere.
+        """
+        rng = np.random.default_rng([stream, 0, seed])
+        if n_needed is not None and n_needed <= self.n_samples:
+            return int(rng.integers(0, self.n_samples - n_needed + 1))
+        return int(rng.integers(0, self.n_samples))
 
     def playback(self, offset: int, sample_index0: int, n: int) -> tuple[Array, Array]:
         """Accel and gyro noise (n, 3) for output samples ``sample_index0 ..``, wrapping."""

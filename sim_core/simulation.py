@@ -293,7 +293,8 @@ class Simulation:
                                            stream_base=_STREAM_ACCEL, white_bandwidth_hz=bw_a)
         if imu.recording is not None:
             imu.recording.check_rate(config.output_rate_hz)
-            self._playback_offset = imu.recording.start_offset(self.seed, _STREAM_PLAYBACK)
+            self._playback_offset = imu.recording.start_offset(self.seed, _STREAM_PLAYBACK,
+                                                              config.n_samples)
         rng = np.random.default_rng([_STREAM_TURN_ON, 0, self.seed])
         self.turn_on_bias_rad_s = np.asarray(imu.gyro.turn_on_bias_sigma_rad_s) * rng.standard_normal(3)
         self.turn_on_bias_m_s2 = np.asarray(imu.accel.turn_on_bias_sigma_m_s2) * rng.standard_normal(3)

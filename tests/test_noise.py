@@ -58,6 +58,16 @@ def test_bias_instability_floor_is_0664_b():
     np.testing.assert_allclose(r.adev.mean(axis=1) / (0.664 * b), 1.0, atol=0.10)
 
 
+def test_flicker_band_below_the_sample_rate_does_not_leak_white_noise():
+    # band from 0.1 s at 10 Hz: the fastest GM term (Tc = 5 ms) is far faster than the
+    # 100 ms samples; averaged over each sample it must not alias in at full variance
+    b = 1e-4
+    params = NoiseParams(bias_instability=(b,) * 3, bi_tau_min_s=0.1, bi_tau_max_s=100.0)
+    x = generate(params, 10.0, 40_000, seed=6)
+    r = overlapping_adev(x, 10.0, taus_s=np.array([0.5, 1.0, 3.0]))
+    np.testing.assert_allclose(r.adev.mean(axis=1) / (0.664 * b), 1.0, atol=0.12)
+
+
 def test_flicker_approximation_is_flat_in_its_band():
     tcs, var1 = flicker_terms(1.0, 1000.0)
     taus = np.logspace(0, 3, 50)

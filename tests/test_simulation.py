@@ -142,10 +142,13 @@ def test_playback_of_real_recording():
     # 600 s > 449 s: the playback wraps; mean removed
     np.testing.assert_allclose(noise[:n].mean(axis=0), 0.0, atol=1e-12)
     np.testing.assert_array_equal(noise[:10], noise[n:n + 10])
-    off = rec.start_offset(4, 950)
+    off = rec.start_offset(4, 950, b.n)
     np.testing.assert_allclose(noise[0], rec.gyro_rad_s[off])
     # another seed starts elsewhere
-    assert rec.start_offset(5, 950) != off
+    assert rec.start_offset(5, 950, b.n) != off
+    # a run no longer than the recording never wraps (a wrap joins distant parts with a step)
+    short = 40_000
+    assert all(rec.start_offset(s, 950, short) + short <= n for s in range(200))
     # a rate mismatch is an error
     with pytest.raises(ValueError, match="100.0 Hz but the output rate is 200.0 Hz"):
         Simulation(SimulationConfig(duration_s=1.0, sampling=IdealSampling(fs_hz=200.0), imu=imu),
