@@ -3,6 +3,8 @@
     imutwin serve [--host H] [--port P] [--log-level L]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
+    imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
+                    [--plot FILE.png|FILE.svg] [--scenario-out FILE]
     imutwin presets [--json]
     imutwin openapi [-o FILE]
 
@@ -164,6 +166,42 @@ def cmd_presets(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from service.analyze import AnalyzeParams, analyze, load_recording_file
+
+    params = AnalyzeParams(fs_hz=args.fs_hz, units=args.units, fs_sel=args.fs_sel, afs_sel=args.afs_sel,
+                           dlpf_cfg=args.dlpf_cfg, smplrt_div=args.smplrt_div, kind=args.kind,
+                           source=args.recording)
+    try:
+        data, fs, _ = load_recording_file(args.recording)
+        report = analyze(data, fs, params)
+    except ProblemError as exc:
+        _print_problem(exc, args.recording)
+        return 2
+    except OSError as exc:
+        print(f"imutwin: {args.recording}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    text = json.dumps(report, indent=2, allow_nan=False)
+    if args.output:
+        Path(args.output).write_text(text + "\n", encoding="utf-8")
+    else:
+        sys.stdout.write(text + "\n")
+    if args.scenario_out:
+        Path(args.scenario_out).write_text(json.dumps(report["scenario"], indent=2) + "\n", encoding="utf-8")
+    if args.plot:
+        try:
+            from sim_core.characterise import plot_allan_report
+            plot_allan_report(report, args.plot, title=args.recording)
+        except ImportError:
+            print("imutwin: --plot needs matplotlib: pip install 'imutwin[plot]'", file=sys.stderr)
+            return 1
+    if args.output or args.scenario_out or args.plot:
+        g = report["scenario"]["sensor"].get("gyro", {})
+        print(f"imutwin: analysed {report['n_samples']} samples at {report['fs_hz']} Hz ({report['kind']}); "
+              f"gyro fields for a scenario: {', '.join(sorted(g)) or 'none'}", file=sys.stderr)
+    return 0
+
+
 def openapi_text() -> str:
     """The OpenAPI document as committed in openapi/openapi.json."""
     from service.app import create_app
@@ -206,6 +244,19 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario and print its derived facts")
     v.add_argument("scenario", help="scenario JSON file ('-' for stdin)")
     v.set_defaults(func=cmd_validate)
+
+    a = sub.add_parser("analyze", help="characterise a recording (Allan deviation, noise terms, calibration)")
+    a.add_argument("recording", help="a .csv or .npy file (columns ax,ay,az,gx,gy,gz), or packaged:NAME")
+    a.add_argument("--fs-hz", dest="fs_hz", type=float, help="sample rate (default: the CSV's Fs line)")
+    a.add_argument("--units", choices=("counts", "si"), default="counts", help="raw counts (default) or SI")
+    for flag, hi in (("fs-sel", 3), ("afs-sel", 3), ("dlpf-cfg", 7), ("smplrt-div", 255)):
+        a.add_argument(f"--{flag}", dest=flag.replace("-", "_"), type=int, choices=range(hi + 1),
+                       metavar=f"0..{hi}", help=f"{flag.upper().replace('-', '_')} when recorded")
+    a.add_argument("--kind", choices=("auto", "rest", "multi_pose"), default="auto")
+    a.add_argument("-o", "--output", help="write the JSON report here (default: stdout)")
+    a.add_argument("--plot", help="draw the Allan curves with their asymptotes (.png or .svg)")
+    a.add_argument("--scenario-out", dest="scenario_out", help="write the ready scenario section here")
+    a.set_defaults(func=cmd_analyze)
 
     r = sub.add_parser("presets", help="list the sensor presets")
     r.add_argument("--json", action="store_true", help="everything, with provenance, as JSON")

@@ -24,6 +24,8 @@ PROBLEM_TYPES: dict[str, str] = {
     "malformed-json": "The request body is not valid JSON",
     "invalid-scenario": "The scenario document is invalid",
     "invalid-parameter": "A request parameter is invalid",
+    "malformed-recording": "The uploaded recording cannot be read",
+    "invalid-recording": "The uploaded recording cannot be analysed",
     "batch-too-large": "The batch has more samples than this server returns at once",
     "body-too-large": "The request body is larger than this server accepts",
     "not-acceptable": "None of the accepted media types can be produced",

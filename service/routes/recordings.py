@@ -1,0 +1,59 @@
+"""``POST /v1/recordings/analyze``: a rest (or multi-pose) recording in, its characterisation out."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import anyio.to_thread
+from fastapi import APIRouter, Depends, Query, Request
+
+from service.analyze import AnalyzeParams, Kind, Units, analyze_body
+from service.limits import read_body
+from service.routes import problem_responses
+from service.state import ServiceState, get_state
+
+router = APIRouter(prefix="/v1/recordings", tags=["recordings"])
+State = Annotated[ServiceState, Depends(get_state)]
+
+_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "The recording: CSV with columns ax,ay,az,gx,gy,gz (optional `Fs,<rate>` header "
+                       "line, as the packaged MPU-6050 recordings) or NPY: a numeric (N, 6) array in that "
+                       "order or a structured array with those fields.",
+        "content": {"text/csv": {"schema": {"type": "string"}},
+                    "application/x-npy": {"schema": {"type": "string", "format": "binary"}}},
+    }
+}
+
+
+@router.post(
+    "/analyze",
+    summary="Characterise a recording: Allan deviation, noise terms, bias, calibration, scenario section",
+    description="Overlapping Allan deviation per axis with confidence bounds and fitted asymptotes, "
+                "IEEE 952 noise terms with the tau region each came from (unresolved terms flagged), "
+                "biases, a 6-position accelerometer calibration when the recording has several poses, "
+                "and `scenario.sensor`: a ready sensor section so the simulator reproduces this chip. "
+                "Give dlpf_cfg and smplrt_div (the settings it was recorded with) to get pre-filter noise "
+                "for the chip chain; see docs/validation.md.",
+    responses=problem_responses(400, 413, 422),
+    openapi_extra=_BODY,
+)
+async def analyze_recording_route(
+    request: Request,
+    state: State,
+    fs_hz: Annotated[float | None, Query(gt=0, le=100_000,
+                                         description="sample rate, Hz (else the CSV's Fs line)")] = None,
+    units: Annotated[Units, Query(description="counts (raw int16) or si (m/s^2, rad/s)")] = "counts",
+    fs_sel: Annotated[int | None, Query(ge=0, le=3, description="gyro range code when recorded")] = None,
+    afs_sel: Annotated[int | None, Query(ge=0, le=3, description="accel range code when recorded")] = None,
+    dlpf_cfg: Annotated[int | None, Query(ge=0, le=7, description="DLPF_CFG when recorded")] = None,
+    smplrt_div: Annotated[int | None, Query(ge=0, le=255, description="SMPLRT_DIV when recorded")] = None,
+    kind: Annotated[Kind, Query(description="auto, rest or multi_pose")] = "auto",
+    source: Annotated[str, Query(max_length=200, description="a name for the recording, echoed")] = "upload",
+) -> dict[str, Any]:
+    body = await read_body(request, state.settings.max_message_bytes)
+    params = AnalyzeParams(fs_hz=fs_hz, units=units, fs_sel=fs_sel, afs_sel=afs_sel, dlpf_cfg=dlpf_cfg,
+                           smplrt_div=smplrt_div, kind=kind, source=source)
+    return await anyio.to_thread.run_sync(analyze_body, body, request.headers.get("content-type", ""),
+                                          params)
