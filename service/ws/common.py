@@ -11,6 +11,7 @@ API, pointers into the message) and a close with a named code and the detail as 
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlsplit
@@ -156,9 +157,10 @@ class Sender:
     def __init__(self, websocket: WebSocket) -> None:
         self.websocket = websocket
         self.blocked_since = 0.0
+        self._time = asyncio.get_running_loop().time
 
     async def __call__(self, data: str | bytes) -> None:
-        self.blocked_since = anyio.current_time()
+        self.blocked_since = self._time()
         try:
             if isinstance(data, bytes):
                 await self.websocket.send_bytes(data)
@@ -177,7 +179,7 @@ async def watchdog(sender: Sender, give_up: Callable[[], None], stall_s: float =
     while True:
         await anyio.sleep(min(1.0, stall_s / 4))
         since = sender.blocked_since
-        if since and anyio.current_time() - since > stall_s:
+        if since and asyncio.get_running_loop().time() - since > stall_s:
             give_up()
             return
 

@@ -4,20 +4,26 @@ Generation and sending are separate. A stream's :class:`FrameSource` reads whole
 blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the blocks the
 batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
 columns it sends (:class:`~service.ws.frames.ColumnBuffer`) and encodes frames from them.
-All of that runs in **one** worker thread per app (an ``anyio`` capacity limiter of 1): the
-:class:`StreamEngine`'s pump collects, each round, every stream whose queue is half empty,
-tops them all up in one thread call, and spends what is left of a small time budget on
-generating next blocks ahead of need (most urgent first). A single generator thread keeps
-the event loop's share of the GIL predictable; numpy does the arithmetic per block.
+All of that runs in **one** generation thread per app (an ``anyio`` capacity limiter of 1),
+driven by the :class:`StreamEngine`'s pump. Each round (at most every ``PUMP_INTERVAL_S``,
+at once when a queue ran dry) the pump takes the streams that asked since the last round
+(every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops up every half-empty
+queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order of need: the next
+block of a stream about to run out, a new stream's first block (its ``start`` message waits
+for it), the next blocks of the others. Scenario conversion for new streams runs in a
+second, admission thread, so a crowd of clients starting at once delays only their own
+start messages, never the running streams. One generation thread keeps the event loop's
+share of the GIL predictable; numpy does the arithmetic a block at a time.
 
 Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
 fills it past that, so a client that reads slowly holds at most a queue of frames, one
-column buffer and the transport's write buffer. The sender (one coroutine per connection)
-sends frame ``k`` at its deadline ``t0 + paused + (first_sample + n) / (rate * speed)``
-on the loop's monotonic clock, computed from the stream's start each time (sleeps never
-accumulate drift). A real-time stream that falls ``max_lag_s`` behind (the queue's span)
-applies its policy: ``skip`` drops the frames already due (a ``gap`` message names them)
-and carries on with the current one; ``close`` ends the stream with 1008.
+column buffer and the transport's write buffer (plus what the kernel buffers for the
+socket). The sender (one coroutine per connection) sends frame ``k`` at its deadline
+``t0 + paused + (first_sample + n) / (rate * speed)`` on the loop's monotonic clock,
+computed from the stream's start each time (sleeps never accumulate drift). A real-time
+stream that falls ``max_lag_s`` behind (the queue's span, at least ``MIN_LAG_S``) applies its
+policy: ``skip`` drops the frames already due (a ``gap`` message names them) and carries on
+with the current one; ``close`` ends the stream with 1008.
 
 When to generate ahead: a stream's next block is wanted once it has less data left than
 ``lead_s`` of its wall-clock consumption, ``lead_s`` being twice the time the generator
@@ -43,10 +49,10 @@ import orjson
 
 from service.convert import ConvertedScenario
 from service.metrics import Metrics
-from service.problems import ProblemError
+from service.problems import ProblemError, ScenarioError, scenario_problem
 from service.ws.common import POLICY, CloseRequest
 from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
-from service.ws.messages import StreamOptions
+from service.ws.messages import StreamOptions, _nest
 from sim_core.simulation import Simulation
 
 log = logging.getLogger("imutwin.streams")
@@ -54,7 +60,9 @@ log = logging.getLogger("imutwin.streams")
 MIN_LEAD_S = 2.0
 MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.02  # block generation per pump round beyond what a frame needs now
-PUMP_TICK_S = 0.05  # the pump looks for work at least this often
+PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
+PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
+SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
 MIN_LAG_S = 0.1  # a real-time stream may fall at least this far behind before its policy applies
 
 
@@ -77,12 +85,17 @@ class FrameSource:
         self.n_frames = math.ceil(self.n_samples / samples_per_frame)
         self.mask = (1 << len(columns)) - 1
         self.next_seq = 0
+        self.blocks = 0
         self.block_seconds = 0.0  # wall time of the last generated block (for the engine's lead)
         self._on_samples = on_samples
 
     @property
     def exhausted(self) -> bool:
         return self.next_seq >= self.n_frames
+
+    @property
+    def started(self) -> bool:
+        return self.blocks > 0
 
     @property
     def generated_all(self) -> bool:
@@ -98,6 +111,7 @@ class FrameSource:
         if block is None:
             return False
         self.buffer.append(block)
+        self.blocks += 1
         self._on_samples(block.n)
         self.block_seconds = time.perf_counter() - t
         return True
@@ -205,10 +219,6 @@ class StreamPlan:
         return max(MIN_LAG_S, self.queue_frames * self.frame_interval_s)
 
 
-class StopStream(Exception):
-    """Raised in the sender to end the stream with a close request (see ``closing``)."""
-
-
 SendFn = Callable[[str | bytes], Awaitable[None]]
 
 
@@ -216,7 +226,7 @@ class Stream:
     """The loop side of one stream: the bounded queue, the control state, the sender."""
 
     def __init__(self, plan: StreamPlan, source: FrameSource, send: SendFn, metrics: Metrics,
-                 wake_engine: Callable[[], None]) -> None:
+                 wake_engine: Callable[[Stream, bool], None]) -> None:
         self.plan = plan
         self.source = source
         self.capacity = plan.queue_frames
@@ -229,6 +239,7 @@ class Stream:
         self._waiter: asyncio.Future[None] | None = None
         # worker <-> loop (plain attributes: ints and bools are read whole)
         self.in_flight = False
+        self.primed: asyncio.Future[None] | None = None
         self.skip_until = 0
         self.closed = False
         self.failed: BaseException | None = None
@@ -267,12 +278,17 @@ class Stream:
         rows = self.source.rows_ahead() + len(self.queue) * self.plan.options.samples_per_frame
         return rows / (self.plan.rate_hz * self.plan.speed)
 
-    def deliver(self, frames: list[Frame], error: BaseException | None) -> None:
-        self.in_flight = False
-        if error is not None:
-            self.failed = error
+    def deliver(self, frames: list[Frame], error: BaseException | None, primed: bool = False) -> None:
         if self.closed:
             return
+        p = self.primed
+        if primed and p is not None and not p.done():
+            if error is not None:
+                p.set_exception(error)
+                return
+            p.set_result(None)
+        if error is not None:
+            self.failed = error
         self.queue.extend(frames)
         self._poke()
 
@@ -340,7 +356,7 @@ class Stream:
                 raise self.failed
             if self.stop_requested or (not self.in_flight and self.source.exhausted):
                 return None
-            self._wake_engine()
+            self._wake_engine(self, True)
             await self._sleep_until(self._loop.time() + min(PUMP_TICK_S, self.plan.options.heartbeat_s))
             await self._heartbeat_if_due()
         return self.queue[0]
@@ -376,49 +392,68 @@ class Stream:
 
     async def run(self) -> str:
         """Send every frame on schedule; returns the end reason ('complete' or 'stopped').
-        Raises :class:`~service.ws.common.CloseRequest` for policy 'close'."""
+        Raises :class:`~service.ws.common.CloseRequest` for policy 'close'.
+
+        The common case - a frame queued, not paused, its deadline before the next heartbeat
+        - takes one timed sleep and one send; everything else goes through the slow paths."""
         p = self.plan
         f = p.options.samples_per_frame
+        realtime = p.realtime
+        per_s = p.rate_hz * p.speed
+        max_lag = p.max_lag_s
+        hb = p.options.heartbeat_s
+        half = self.capacity // 2
         loop = self._loop
-        self.t0 = self.last_sent = loop.time()
+        q = self.queue
         hist = self._metrics.stream_lateness
+        stats = self.lateness
+        self.t0 = self.last_sent = loop.time()
         while True:
-            frame = await self._next_frame()
+            frame = q[0] if q else await self._next_frame()
             if frame is None:
                 break
             if frame.seq < self.skip_until:
-                self.queue.popleft()
+                q.popleft()
                 continue
-            if not await self._wait_for(frame):
-                break
-            if p.realtime:
-                late = loop.time() - self.deadline(frame)
-                if late > p.max_lag_s:
+            due = 0.0
+            if realtime:
+                due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+                if not self.paused and loop.time() < due <= self.last_sent + hb:
+                    await self._sleep_until(due)
+                due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+            if self.paused or self.stop_requested or (realtime and loop.time() < due):
+                if not await self._wait_for(frame):
+                    break
+                continue  # re-read the queue head: a pause may have let the pump skip it
+            if realtime:
+                late = loop.time() - due
+                if late > max_lag:
                     if p.options.policy == "close":
-                        why = (f"the client is {late:.3f} s behind; the queue holds {p.max_lag_s:.3f} s "
+                        why = (f"the client is {late:.3f} s behind; the queue holds {max_lag:.3f} s "
                                "(policy 'close')")
                         raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
                     elapsed = loop.time() - self.t0 - self.paused_total
-                    due_seq = int(elapsed * p.rate_hz * p.speed // f) - 1
+                    due_seq = int(elapsed * per_s // f) - 1
                     self.skip_until = min(p.n_frames - 1, max(frame.seq + 1, due_seq))
                     continue  # the frame (and every other one before skip_until) goes next turn
-            await self._report_gap(frame.seq, frame.first_sample)
+            if frame.seq != self._expected_seq:
+                await self._report_gap(frame.seq, frame.first_sample)
             async with self._lock:
                 if self.paused:  # paused while we waited for the lock: send after resume
                     continue
-                self.queue.popleft()
+                q.popleft()
                 await self._send_raw(frame.payload)
                 now = loop.time()
                 self.last_sent = now
-            if p.realtime:
-                late = now - self.deadline(frame)
-                hist.observe(max(0.0, late))
-                self.lateness.observe(late)
+            if realtime:
+                late = now - due
+                hist.observe(late if late > 0.0 else 0.0)
+                stats.observe(late)
             self._expected_seq = frame.seq + 1
             self.frames_sent += 1
             self.samples_sent += frame.n
-            if len(self.queue) <= self.capacity // 2:
-                self._wake_engine()
+            if len(q) <= half:
+                self._wake_engine(self, not q)
         if self.stop_requested and self._expected_seq < p.n_frames:
             return "stopped"
         await self._report_gap(p.n_frames, p.n_samples)  # skip_until < n_frames: normally nothing
@@ -440,7 +475,10 @@ def _resolve(fut: asyncio.Future[None]) -> None:
 
 # ---------------------------------------------------------------------------------- engine
 
-Job = tuple[Stream, int, bool]
+TOPUP, PRIME, PREFETCH = 0, 1, 2
+PRIME_PRIORITY_S = 1.0  # a new stream's first block ranks like a running one with 1 s of data left
+Job = tuple[Stream, int, int]  # (stream, kind, frames wanted)
+Result = tuple[Stream, int, list[Frame], BaseException | None]  # kind -1: postponed
 
 
 class StreamEngine:
@@ -451,117 +489,169 @@ class StreamEngine:
         self._streams: set[Stream] = set()
         self._pump: asyncio.Task[None] | None = None
         self._wake: asyncio.Event | None = None
+        self._wake_urgent: asyncio.Event | None = None
         self._limiter: anyio.CapacityLimiter | None = None
+        self._admission: anyio.CapacityLimiter | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._block_s = 0.0  # running mean of a block's generation time
+        self._dirty: set[Stream] = set()  # streams that asked for work since the last round
+        self._urgent = False  # one of them has an empty queue
 
     @property
     def active(self) -> int:
         return len(self._streams)
 
-    def _bind(self) -> None:
+    def _bind(self) -> asyncio.AbstractEventLoop:
         loop = asyncio.get_running_loop()
         if self._loop is not loop:  # a new event loop (tests may start several)
             self._loop = loop
             self._wake = asyncio.Event()
+            self._wake_urgent = asyncio.Event()
             self._limiter = anyio.CapacityLimiter(1)
+            self._admission = anyio.CapacityLimiter(1)
             self._pump = None
+        return loop
 
-    @property
-    def limiter(self) -> anyio.CapacityLimiter:
+    async def admit(self, fn: Callable[[], Any]) -> Any:
+        """Run a stream's preparation (scenario conversion) in the admission thread: one at a
+        time, beside the generation thread, so a crowd of starts never delays running streams."""
         self._bind()
-        assert self._limiter is not None
-        return self._limiter
+        assert self._admission is not None
+        return await anyio.to_thread.run_sync(fn, limiter=self._admission)
 
-    async def run_sync(self, fn: Callable[[], Any]) -> Any:
-        """Run ``fn`` in the generation thread (after the pump's current round)."""
-        return await anyio.to_thread.run_sync(fn, limiter=self.limiter)
-
-    def wake(self) -> None:
+    def request(self, stream: Stream, urgent: bool = False) -> None:
+        """A stream wants frames (its queue is half empty; ``urgent``: empty)."""
+        self._dirty.add(stream)
         if self._wake is not None:
             self._wake.set()
+        if urgent:
+            self._urgent = True
+            if self._wake_urgent is not None:
+                self._wake_urgent.set()
 
-    def add(self, stream: Stream) -> None:
-        self._bind()
+    async def start(self, stream: Stream) -> None:
+        """Register the stream and wait until the pump has generated its first block and
+        queue (raises the CloseRequest of a scenario the core refuses)."""
+        loop = self._bind()
+        stream.primed = loop.create_future()
         self._streams.add(stream)
         if self._pump is None or self._pump.done():
-            assert self._loop is not None
-            self._pump = self._loop.create_task(self._run_pump(), name="imutwin-stream-pump")
-        self.wake()
+            self._pump = loop.create_task(self._run_pump(), name="imutwin-stream-pump")
+            self._pump.add_done_callback(self._pump_ended)
+        self.request(stream, urgent=True)
+        await stream.primed
+
+    def _pump_ended(self, task: asyncio.Task[None]) -> None:
+        """A pump that died (a bug) must not leave streams waiting: they fail (1011)."""
+        if task.cancelled() or task.exception() is None:
+            return
+        exc = task.exception()
+        log.error("the stream pump failed", exc_info=exc)
+        for s in list(self._streams):
+            s.deliver([], RuntimeError("the stream generator failed"), primed=True)
+            s.failed = s.failed or RuntimeError("the stream generator failed")
 
     def remove(self, stream: Stream) -> None:
         stream.closed = True
         self._streams.discard(stream)
+        self._dirty.discard(stream)
         stream.queue.clear()
 
     def lead_s(self) -> float:
         return min(MAX_LEAD_S, max(MIN_LEAD_S, 2.0 * self._block_s * len(self._streams)))
 
-    def _plan(self) -> list[Job]:
+    def _plan(self, candidates: set[Stream]) -> tuple[list[Job], list[Job]]:
         lead = self.lead_s()
-        jobs: list[Job] = []
-        for s in self._streams:
-            if s.closed or s.in_flight:
+        topups: list[Job] = []
+        blocks: list[Job] = []
+        for s in candidates:
+            if s.closed:
+                continue
+            if s.in_flight:  # busy in the round that just ended? look again next round
+                self._dirty.add(s)
+                continue
+            if not s.source.started:
+                blocks.append((s, PRIME, s.capacity))
                 continue
             want = s.frames_wanted()
-            prefetch = not s.source.generated_all and s.data_left_s() < lead
-            if want or prefetch:
-                jobs.append((s, want, prefetch))
-        jobs.sort(key=lambda j: (j[0].time_to_dry_s(), j[0].data_left_s()))
-        return jobs
+            if want:
+                topups.append((s, TOPUP, want))
+            if not s.source.generated_all and s.data_left_s() < lead:
+                blocks.append((s, PREFETCH, 0))
+        topups.sort(key=lambda j: j[0].time_to_dry_s())
+        blocks.sort(key=lambda j: PRIME_PRIORITY_S if j[1] == PRIME else j[0].data_left_s())
+        return topups, blocks
 
-    def _work(self, jobs: list[Job]) -> list[tuple[Stream, list[Frame], BaseException | None]]:
-        """One pump round, in the worker thread."""
-        out: list[tuple[Stream, list[Frame], BaseException | None]] = []
-        for s, want, _ in jobs:
+    def _work(self, topups: list[Job], blocks: list[Job]) -> list[Result]:
+        """One pump round, in the generation thread: every top-up, then blocks (new streams'
+        first ones and next ones ahead of need) in order of need for about WORK_BUDGET_S."""
+        out: list[Result] = []
+        for s, kind, want in topups:
             try:
-                out.append((s, s.source.produce(want, s.skip_until) if want else [], None))
+                out.append((s, kind, s.source.produce(want, s.skip_until), None))
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
-                out.append((s, [], exc))
+                out.append((s, kind, [], exc))
         end = time.perf_counter() + WORK_BUDGET_S
-        prefetch = sorted((j for j in jobs if j[2]), key=lambda j: j[0].data_left_s())
-        for s, _, _ in prefetch:
-            if time.perf_counter() > end:
+        for i, (s, kind, want) in enumerate(blocks):
+            if i and time.perf_counter() > end:
+                out += [(s, -1, [], None) for s, _, _ in blocks[i:]]  # not this round: the next
                 break
             if s.closed:
                 continue
             try:
                 s.source.generate()
-                self._block_s = 0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s \
-                    else s.source.block_seconds
+                self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
+                                 else s.source.block_seconds)
+                frames = s.source.produce(want, 0) if kind == PRIME else []
+                out.append((s, kind, frames, None))
+            except (ScenarioError, ValueError) as exc:  # the core refused the scenario at its first block
+                err = exc if isinstance(exc, ScenarioError) else ScenarioError("", str(exc))
+                problem = _nest(scenario_problem(err), "/scenario")
+                out.append((s, kind, [], CloseRequest.from_problem(problem)))
             except Exception as exc:
                 log.exception("stream %s: generation failed", s.plan.stream_id)
-                out.append((s, [], exc))
+                out.append((s, kind, [], exc))
         return out
 
     async def _run_pump(self) -> None:
-        assert self._wake is not None
-        wake = self._wake
+        """Rounds at most every PUMP_INTERVAL_S (sooner when a queue ran dry), over the
+        streams that asked since the last one, and every SCAN_INTERVAL_S over all of them."""
+        assert self._wake is not None and self._wake_urgent is not None and self._loop is not None
+        wake, urgent, loop, limiter = self._wake, self._wake_urgent, self._loop, self._limiter
+        last_scan = -math.inf
         while self._streams:
+            t_round = loop.time()
             wake.clear()
-            jobs = self._plan()
-            if not jobs:
-                with anyio.move_on_after(PUMP_TICK_S):
-                    await wake.wait()
-                continue
-            for s, _, _ in jobs:
-                s.in_flight = True
-            try:
-                results = await anyio.to_thread.run_sync(self._work, jobs, limiter=self.limiter)
-            except BaseException:
+            urgent.clear()
+            if t_round - last_scan >= SCAN_INTERVAL_S:
+                candidates, last_scan = set(self._streams), t_round
+            else:
+                candidates = self._dirty
+            self._dirty, self._urgent = set(), False
+            topups, blocks = self._plan(candidates)
+            jobs = topups + blocks
+            if jobs:
                 for s, _, _ in jobs:
-                    s.in_flight = False
-                raise
-            done = set()
-            for s, frames, err in results:
-                if s in done:
-                    if err is not None:
-                        s.failed = err
-                        s._poke()
-                    continue
-                done.add(s)
-                s.deliver(frames, err)
-            for s, _, _ in jobs:
-                if s not in done:
-                    s.in_flight = False
+                    s.in_flight = True
+                try:
+                    results = await anyio.to_thread.run_sync(self._work, topups, blocks, limiter=limiter)
+                finally:
+                    for s, _, _ in jobs:
+                        s.in_flight = False
+                for s, kind, frames, err in results:
+                    if kind < 0:
+                        self._dirty.add(s)
+                    else:
+                        s.deliver(frames, err, primed=kind == PRIME)
+            if self._urgent:
+                continue
+            pause = t_round + PUMP_INTERVAL_S - loop.time()  # rounds gather requests ...
+            if pause > 0:
+                with anyio.move_on_after(pause):
+                    await urgent.wait()  # ... unless a queue ran dry
+            if not (self._dirty or self._urgent or blocks):  # idle: until a request or the next scan
+                pause = last_scan + SCAN_INTERVAL_S - loop.time()
+                if pause > 0:
+                    with anyio.move_on_after(pause):
+                        await wake.wait()

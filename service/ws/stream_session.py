@@ -42,7 +42,7 @@ from service.ws.common import (
     watchdog,
 )
 from service.ws.engine import FrameSource, Stream, StreamEngine, StreamPlan
-from service.ws.frames import Frame, binary_layout, wire_columns
+from service.ws.frames import binary_layout, wire_columns
 from service.ws.messages import (
     DEFAULT_QUEUE_SPAN_S,
     MAX_FRAME_BYTES,
@@ -76,9 +76,9 @@ def frame_bytes_estimate(columns: Any, fmt: str, n: int) -> int:
 
 def prepare(
     scenario: Scenario, options: StreamOptions, settings: Settings, metrics: Metrics
-) -> tuple[StreamPlan, FrameSource, list[Frame]]:
-    """Validate against the limits, start the simulation, generate the first block and the
-    first queue of frames (CPU work: the generation thread runs this)."""
+) -> tuple[StreamPlan, FrameSource]:
+    """Validate against the limits, convert the scenario and set up its simulation (the
+    engine's admission thread runs this; the pump then generates the first block)."""
     if scenario.duration_s > settings.max_stream_duration_s:
         detail = f"{scenario.duration_s:g} s; streams last at most {settings.max_stream_duration_s:g} s here"
         raise CloseRequest.from_problem(ProblemError(
@@ -114,17 +114,13 @@ def prepare(
         queue = max(2, min(MAX_QUEUE_FRAMES, by_bytes, max(MIN_QUEUE_FRAMES, span)))
     try:
         sim = start_simulation(conv)
-        source = FrameSource(sim, columns, options.format, f, metrics.samples.inc)
-        source.generate()
     except ScenarioError as exc:
         raise CloseRequest.from_problem(_nest(scenario_problem(exc), "/scenario")) from None
-    except ValueError as exc:
-        raise CloseRequest.from_problem(_nest(scenario_problem(ScenarioError("", str(exc))), "/scenario")) \
-            from None
+    source = FrameSource(sim, columns, options.format, f, metrics.samples.inc)
     plan = StreamPlan(stream_id=uuid.uuid4().hex, converted=conv, options=options, columns=columns,
                       n_samples=sim.n_samples, rate_hz=rate, n_frames=source.n_frames, queue_frames=queue,
                       frame_bytes=fbytes)
-    return plan, source, source.produce(queue, 0)
+    return plan, source
 
 
 def start_message(plan: StreamPlan) -> dict[str, Any]:
@@ -186,14 +182,13 @@ async def serve_stream(
 async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
-    plan, source, frames = await engine.run_sync(partial(prepare, scenario, options, settings, metrics))
+    plan, source = await engine.admit(partial(prepare, scenario, options, settings, metrics))
     send = Sender(websocket)
-    stream = Stream(plan, source, send, metrics, engine.wake)
-    stream.queue.extend(frames)
-    await send(orjson.dumps(start_message(plan)).decode())
-    engine.add(stream)
+    stream = Stream(plan, source, send, metrics, engine.request)
     outcome: dict[str, Any] = {}
     try:
+        await engine.start(stream)  # the first block and queue, from the generation thread
+        await send(orjson.dumps(start_message(plan)).decode())
         async with anyio.create_task_group() as tg:
             async def run_sender() -> None:
                 try:
