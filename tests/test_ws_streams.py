@@ -511,3 +511,40 @@ def test_permessage_deflate_only_when_asked(srv):
         st = start(ws, SMALL, pace="max", samples_per_frame=500)
         r = read_stream(ws, st)
     assert sum(f["n"] for f in r.frames) == 1000
+
+
+# ----------------------------------------------------------------------- the documents
+
+def test_asyncapi_and_docs_describe_what_the_code_sends():
+    """openapi/asyncapi.yaml and docs/websocket.md are hand-written: every header field,
+    message type, option and device opcode the code has must be in them, as the code has it."""
+    import pathlib
+    import re
+
+    from service.ws import devices as dev
+    from service.ws.frames import HEADER, HEADER_FIELDS
+    from service.ws.messages import STREAM_CLIENT_MESSAGES, STREAM_SERVER_MESSAGES, StreamOptions
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    api = (root / "openapi" / "asyncapi.yaml").read_text()
+    md = (root / "docs" / "websocket.md").read_text()
+    assert api.startswith("asyncapi: 3.0.0")
+    sizes = {"bytes[4]": 4, "u8": 1, "u16": 2, "u32": 4, "u64": 8}
+    for name, offset, typ in HEADER_FIELDS:
+        row = rf"\|\s*{offset}\s*\|\s*{sizes[typ]}\s*\|\s*{re.escape(typ)}\s*\|\s*{name}\b"
+        assert re.search(row, api), (name, "asyncapi.yaml")
+        assert re.search(row, md), (name, "websocket.md")
+    assert sum(sizes[t] for _, _, t in HEADER_FIELDS) == HEADER.size == 32
+    assert HEADER.format in api and HEADER.format in md
+    for kind in set(STREAM_SERVER_MESSAGES) | set(STREAM_CLIENT_MESSAGES):
+        assert re.search(rf"(const: {kind}\b|enum: \[[^\]]*\b{kind}\b)", api), kind
+    options = api[api.index("    StreamOptions:\n"):api.index("    Control:\n")]
+    for name in StreamOptions.model_fields:
+        assert f"        {name}:\n" in options, name
+        assert f"`{name}`" in md, name
+    for op, name in ((dev.OP_READ, "READ"), (dev.OP_WRITE, "WRITE"), (dev.OP_ADVANCE, "ADVANCE"),
+                     (dev.OP_TICKS, "TICKS"), (dev.OP_STATUS, "STATUS"), (dev.OP_FIFO, "FIFO")):
+        assert f"| 0x{op:02x} | {name} |" in api, name
+        assert f"`0x{op:02x}` {name}" in md, name
+    for op in ("read", "write", "fifo", "transfer", "advance", "status"):
+        assert f"op: {{const: {op}}}" in api, op
