@@ -18,7 +18,7 @@ from starlette.middleware.cors import CORSMiddleware
 
 from service.metrics import MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
-from service.routes import devices, health, presets, recordings, scenarios, simulations, streams
+from service.routes import dashboard, devices, health, presets, recordings, scenarios, simulations, streams
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
@@ -122,7 +122,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.imutwin = state
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
-              devices.router, recordings.router):
+              devices.router, dashboard.router, recordings.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)

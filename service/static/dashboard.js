@@ -1,0 +1,716 @@
+// imutwin dashboard: a scenario editor, batch plots and a live stream, over the public API only
+// (POST /v1/scenarios/validate, POST /v1/simulations?format=json, GET /v1/presets, GET /readyz,
+// the /v1/streams WebSocket). Vanilla JS, no build step; every URL is relative to the page, so
+// the page works behind a proxy prefix. See docs/dashboard.md.
+"use strict";
+
+// Built-in scenarios: copies of examples/*.json (tests/test_dashboard.py keeps them equal).
+const EXAMPLES = {
+  "paper-three-planes": {
+    version: 1, name: "Kholopov's experiment: rotation in three planes at constant rates",
+    description: "The paper's test motion: heading, pitch and roll all change at constant rates at once (30, 20 and 10 deg/s) while the MPU-6050 runs with DLPF_CFG 3 (42 Hz) at 100 Hz. Output in deg/s and g, with the true motion alongside.",
+    duration_s: 20.0, seed: 1,
+    sensor: {preset: "mpu6050", chip: {fs_sel: 0, afs_sel: 0, dlpf_cfg: 3, smplrt_div: 9}},
+    motion: {attitude: {type: "constant_rates", initial: {heading_deg: 0.0, pitch_deg: 0.0, roll_deg: 0.0},
+                        heading_rate_dps: 30.0, pitch_rate_dps: 20.0, roll_rate_dps: 10.0}},
+    output: {fields: ["si", "truth"], units: "dps_g"},
+  },
+  "turntable-lever-arm": {
+    version: 1, name: "Rate table with the sensor off the axis",
+    description: "A rate table spins up about the vertical to 360 deg/s at 90 deg/s^2, holds, and stops. The sensor sits 10 cm from the axis along body X, so the accelerometer sees the centripetal term (omega^2 r = 3.95 m/s^2 at 360 deg/s, towards the axis) and the tangential term while the table accelerates.",
+    duration_s: 18.0, seed: 2,
+    sensor: {preset: "mpu6050", chip: {fs_sel: 1, afs_sel: 1, dlpf_cfg: 2, smplrt_div: 9}},
+    motion: {
+      attitude: {type: "body_rates", rate_z: {initial_dps: 0.0, segments: [
+        {type: "ramp_to", target_dps: 360.0, accel_limit_dps2: 90.0},
+        {type: "hold", duration_s: 10.0},
+        {type: "ramp_to", target_dps: 0.0, accel_limit_dps2: 90.0}]}},
+      mounting: {lever_arm_b_m: [0.1, 0.0, 0.0]},
+    },
+    output: {fields: ["si", "counts", "truth"], units: "si"},
+  },
+  "rest-recorded-noise": {
+    version: 1, name: "At rest, with the noise of a real MPU-6050",
+    description: "Kholopov's method: the noise is a recording of a real MPU-6050 lying still, replayed from a seeded offset (its mean removed). The chip runs with the recording's settings: DLPF_CFG 0 and SMPLRT_DIV 79, i.e. 8 kHz / 80 = 100 Hz, the recording's rate. The synthetic noise of the preset is switched off: the recording is the noise.",
+    duration_s: 60.0, seed: 4,
+    sensor: {preset: "mpu6050", chip: {fs_sel: 0, afs_sel: 0, dlpf_cfg: 0, smplrt_div: 79}},
+    motion: {attitude: {type: "static", attitude: {heading_deg: 0.0, pitch_deg: 0.0, roll_deg: 0.0}}},
+    noise: {type: "recording", name: "mpu6050-rest-100hz"},
+    output: {fields: ["si", "counts"], units: "si"},
+  },
+  "warmup-drift": {
+    version: 1, name: "Warm-up drift after power-on",
+    description: "The die warms from 20 to 35 degC with a 120 s time constant after power-on; the biases follow their temperature coefficients (K_T, k_T, relative to the power-on temperature), on top of white noise and bias instability. 10 minutes at 10 Hz (DLPF_CFG 5, SMPLRT_DIV 99).",
+    duration_s: 600.0, seed: 5,
+    sensor: {
+      preset: "mpu6050", chip: {fs_sel: 0, afs_sel: 0, dlpf_cfg: 5, smplrt_div: 99},
+      gyro: {bias_dps: [0.4, -0.25, 0.1], bias_tempco_dps_per_degc: [0.03, -0.02, 0.01],
+             bias_instability_deg_h: [5.0, 5.0, 5.0]},
+      accel: {bias_mg: [12.0, -8.0, 20.0], bias_tempco_mg_per_degc: [0.5, -0.3, 0.8]},
+    },
+    motion: {attitude: {type: "static"}},
+    temperature: {type: "warmup", ambient_degc: 20.0, rise_degc: 15.0, tau_s: 120.0},
+    output: {fields: ["si", "temperature", "counts"], units: "dps_g"},
+  },
+};
+const DEFAULT_EXAMPLE = "paper-three-planes";
+const MAX_PLOT_SAMPLES = 100000; // columnar JSON of more is slow to parse and pointless to draw
+const FRAMES_PER_S = 20; // live stream: samples_per_frame is chosen for about this many frames/s
+const COUNTS_ROWS = 8;
+const AXES = ["x", "y", "z"];
+const COLOURS = {x: "#c62828", y: "#2e7d32", z: "#1565c0"};
+const PANELS = [ // [sensor, unit suffix of the dps_g columns, label, error unit, its scale]
+  ["gyro", "dps", "deg/s", "deg/s", 1], ["accel", "g", "g", "mg", 1000],
+];
+
+const $ = (id) => document.getElementById(id);
+// for the console and the tests: what the page last sent and drew
+const imutwin = window.imutwin = {
+  examples: EXAMPLES, presets: [], lastRun: null, lastStart: null, stream: null,
+};
+
+// ---------------------------------------------------------------------- JSON text and pointers
+
+/** Pretty JSON: an object or array that fits on one line stays on one line. */
+function pretty(value, indent = "") {
+  const flat = (v) => (v === null || typeof v !== "object" ? JSON.stringify(v)
+    : Array.isArray(v) ? `[${v.map(flat).join(", ")}]`
+      : `{${Object.entries(v).map(([k, x]) => `${JSON.stringify(k)}: ${flat(x)}`).join(", ")}}`);
+  const line = flat(value);
+  if (value === null || typeof value !== "object" || indent.length + line.length <= 96) return line;
+  const inner = indent + "  ";
+  const items = Array.isArray(value)
+    ? value.map((v) => inner + pretty(v, inner))
+    : Object.entries(value).map(([k, v]) => inner + JSON.stringify(k) + ": " + pretty(v, inner));
+  const [open, close] = Array.isArray(value) ? ["[", "]"] : ["{", "}"];
+  return `${open}\n${items.join(",\n")}\n${indent}${close}`;
+}
+
+const escapePointer = (key) => key.replace(/~/g, "~0").replace(/\//g, "~1");
+
+/**
+ * Where every value of a JSON text is: a Map from JSON pointer (RFC 6901) to
+ * {start, end, keyStart, keyEnd, container}. Throws a SyntaxError with .pos on bad JSON.
+ */
+function locate(text) {
+  const spans = new Map();
+  const literal = /-?(?:0|[1-9]\d*)(?:\.\d+)?(?:[eE][+-]?\d+)?|true|false|null/y;
+  let i = 0;
+  const fail = (what) => {
+    const err = new SyntaxError(`${what} at line ${text.slice(0, i).split("\n").length}`);
+    err.pos = i;
+    throw err;
+  };
+  const space = () => { while (" \t\r\n".includes(text[i]) && i < text.length) i++; };
+  const string = () => {
+    const s = i++;
+    while (i < text.length && text[i] !== '"') i += text[i] === "\\" ? 2 : 1;
+    if (i >= text.length) { i = s; fail("unterminated string"); }
+    return JSON.parse(text.slice(s, ++i));
+  };
+  const expect = (chars, what) => {
+    space();
+    if (!chars.includes(text[i])) fail(`expected ${what}`);
+    return text[i++];
+  };
+  const value = (ptr, keyStart, keyEnd) => {
+    space();
+    const start = i, c = text[i];
+    if (c === "{" || c === "[") {
+      i++;
+      space();
+      const close = c === "{" ? "}" : "]";
+      if (text[i] === close) i++;
+      else for (let n = 0; ; n++) {
+        if (c === "{") {
+          space();
+          if (text[i] !== '"') fail("expected a member name");
+          const ks = i, key = string(), ke = i;
+          expect(":", "':'");
+          value(`${ptr}/${escapePointer(key)}`, ks, ke);
+        } else value(`${ptr}/${n}`, -1, -1);
+        if (expect("," + close, `',' or '${close}'`) === close) break;
+      }
+    } else if (c === '"') string();
+    else {
+      literal.lastIndex = i;
+      if (!literal.test(text)) fail("expected a value");
+      i = literal.lastIndex;
+    }
+    spans.set(ptr, {start, end: i, keyStart, keyEnd, container: c === "{" || c === "["});
+  };
+  value("", -1, -1);
+  space();
+  if (i < text.length) fail("unexpected text after the document");
+  return spans;
+}
+
+/** The text range to mark for a pointer: its scalar value (with its key), or the key of an
+ * object or array; a pointer to something absent marks its nearest present parent. */
+function pointerRange(spans, pointer) {
+  let p = pointer, exact = true;
+  while (!spans.has(p) && p) { p = p.slice(0, p.lastIndexOf("/")); exact = false; }
+  const s = spans.get(p);
+  if (!s) return null;
+  if (s.container) return s.keyStart >= 0 ? [s.keyStart, s.keyEnd, exact] : [s.start, s.start + 1, exact];
+  return [s.keyStart >= 0 ? s.keyStart : s.start, s.end, exact];
+}
+
+// ---------------------------------------------------------------------------------- editor
+
+const editor = {
+  get text() { return $("scenario").value; },
+  set(doc) { $("scenario").value = pretty(doc) + "\n"; this.mark([]); syncPreset(doc); },
+  /** The document, or null (after showing where the JSON is broken). */
+  parse() {
+    try {
+      return JSON.parse(this.text);
+    } catch (e) {
+      let pos = 0, msg = e.message;
+      try { locate(this.text); } catch (err) { pos = err.pos ?? 0; msg = err.message; }
+      showProblem({title: "The document is not valid JSON", detail: msg,
+                   errors: [{pointer: null, pos, detail: msg}]});
+      this.markRanges([[pos, Math.min(pos + 1, this.text.length), true, null]]);
+      return null;
+    }
+  },
+  /** Mark the fields of these JSON pointers in the backdrop behind the textarea. */
+  mark(pointers) {
+    let spans = new Map();
+    try { spans = locate(this.text); } catch { /* the text changed since: mark nothing */ }
+    const ranges = pointers.map((p) => [...(pointerRange(spans, p) || []), p]);
+    this.markRanges(ranges.filter((r) => r.length === 4));
+  },
+  markRanges(ranges) {
+    const text = this.text;
+    const parts = [];
+    let at = 0;
+    for (const [a, b, exact, pointer] of ranges.sort((r, s) => r[0] - s[0])) {
+      if (a < at) continue; // overlaps an earlier mark
+      const attrs = pointer === null ? "" : ` data-pointer="${escapeHtml(pointer)}"`;
+      const inside = escapeHtml(text.slice(a, Math.max(b, a + 1)));
+      const cls = exact ? "" : "near";
+      parts.push(escapeHtml(text.slice(at, a)), `<mark class="${cls}"${attrs}>${inside}</mark>`);
+      at = Math.max(b, a + 1);
+    }
+    parts.push(escapeHtml(text.slice(at)), "\n");
+    $("backdrop").innerHTML = parts.join("");
+    $("backdrop").scrollTop = $("scenario").scrollTop;
+  },
+  select(pointer) {
+    let spans;
+    try { spans = locate(this.text); } catch { return; }
+    const r = pointerRange(spans, pointer);
+    if (!r) return;
+    const ta = $("scenario");
+    ta.focus();
+    ta.setSelectionRange(r[0], r[1]);
+  },
+};
+
+function escapeHtml(s) {
+  return String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c]));
+}
+
+function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k.startsWith("data-")) e.setAttribute(k, v);
+    else e[k] = v;
+  }
+  e.append(...children);
+  return e;
+}
+
+// -------------------------------------------------------------------------- API and status
+
+async function api(path, body) {
+  const init = body === undefined ? {}
+    : {method: "POST", headers: {"Content-Type": "application/json"}, body};
+  const r = await fetch(path, init);
+  const type = r.headers.get("content-type") || "";
+  let data = type.includes("json") ? await r.json() : await r.text();
+  if (!r.ok && typeof data !== "object") { // not the service's problem+json (a proxy's page, say)
+    data = {status: r.status, title: r.statusText || "HTTP error", detail: String(data).slice(0, 300)};
+  }
+  return {ok: r.ok, status: r.status, headers: r.headers, body: data};
+}
+
+function status(text, echo = {}) {
+  if (echo.model !== undefined && echo.model !== null) $("status-model").textContent = echo.model;
+  if (echo.seed !== undefined && echo.seed !== null) $("status-seed").textContent = echo.seed;
+  $("status-text").textContent = text;
+}
+
+/** A problem+json document (or a page-made one); pointers under `prefix` are the editor's. */
+function showProblem(problem, prefix = "") {
+  const box = $("problem");
+  const errors = problem.errors && problem.errors.length ? problem.errors
+    : [{pointer: problem.pointer ?? null, detail: problem.detail}];
+  const inEditor = (p) => p !== null && p !== undefined && p.startsWith(prefix);
+  const list = el("ul");
+  for (const e of errors) {
+    const local = inEditor(e.pointer) ? e.pointer.slice(prefix.length) : null;
+    const where = local !== null
+      ? el("button", {class: "ptr", "data-pointer": local, title: "select in the editor",
+                      onclick: () => editor.select(local)}, local || "/")
+      : el("code", {}, e.pointer || e.parameter || "");
+    list.append(el("li", {}, where, " ", e.detail || "", e.code ? el("span", {class: "code"}, e.code) : ""));
+  }
+  const head = problem.status ? `${problem.status} ${problem.title}` : problem.title;
+  box.replaceChildren(el("strong", {}, head), list);
+  box.hidden = false;
+  $("facts").hidden = true;
+  editor.mark(errors.map((e) => e.pointer).filter(inEditor).map((p) => p.slice(prefix.length)));
+  status(`${head}: ${problem.detail || ""}`);
+}
+
+function clearProblem() {
+  $("problem").hidden = true;
+  editor.mark([]);
+}
+
+// ------------------------------------------------------------------------------- validate
+
+const fmt = (v, digits = 4) => (v === null || v === undefined ? "–"
+  : typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : String(v));
+const axes3 = (v, unit) => (v ? AXES.map((a, j) => `${a} ${fmt(v[j], 3)}`).join(" · ") + ` ${unit}` : "–");
+
+function showFacts(f) {
+  const n = f.noise_rms || {};
+  const rows = [
+    ["n_samples", "samples",
+      `${f.n_samples}` + (f.within_batch_limit ? "" : ` (over the batch limit ${f.max_samples_per_batch})`)],
+    ["output_rate_hz", "output rate", `${fmt(f.output_rate_hz)} Hz` + (f.decimation
+      ? ` (internal ${fmt(f.gyro_internal_rate_hz)} Hz / ${f.decimation})` : "")],
+    ["duration_s", "duration", `${fmt(f.duration_s)} s`],
+    ["sampling", "sampling", f.sampling],
+    ["ranges", "full scale", `±${fmt(f.gyro_range_dps)} deg/s, ±${fmt(f.accel_range_g)} g`],
+    ["dlpf", "DLPF bandwidth", f.dlpf_gyro_bandwidth_hz == null ? "–"
+      : `gyro ${fmt(f.dlpf_gyro_bandwidth_hz)} Hz, accel ${fmt(f.dlpf_accel_bandwidth_hz)} Hz`],
+    ["noise_gyro", "RMS noise, gyro", axes3(n.gyro_dps, "deg/s")],
+    ["noise_accel", "RMS noise, accel", axes3(n.accel_mg, "mg")],
+    ["seed", "seed", f.seed],
+  ];
+  $("facts").replaceChildren(...rows.map(([key, label, value]) =>
+    el("tr", {}, el("th", {}, label), el("td", {"data-fact": key}, String(value)))));
+  $("facts").hidden = false;
+  $("facts").dataset.n = String(Number($("facts").dataset.n || 0) + 1);
+}
+
+/** Validate the editor's text as written (the server also refuses repeated members, which
+ * JSON.parse would let through); returns {doc, facts} or null after showing the problem. */
+async function validate() {
+  const doc = editor.parse();
+  if (doc === null) return null;
+  status("validating…");
+  const r = await api("v1/scenarios/validate", editor.text);
+  if (!r.ok) { showProblem(r.body); return null; }
+  clearProblem();
+  const f = r.body.facts;
+  showFacts(f);
+  status(`valid: ${f.n_samples} samples at ${fmt(f.output_rate_hz)} Hz`,
+         {model: f.model_version, seed: f.seed});
+  return {doc, facts: f};
+}
+
+// ---------------------------------------------------------------------------------- plots
+
+/** A round tick step (1, 2, 2.5 or 5 times a power of ten) giving about n ticks over span,
+ * and the decimals its labels need. */
+function niceStep(span, n) {
+  const raw = span / n, p = 10 ** Math.floor(Math.log10(raw));
+  const m = [1, 2, 2.5, 5, 10].find((k) => k * p >= raw * 0.999);
+  return {step: m * p, digits: Math.max(0, -Math.floor(Math.log10(m * p) + 1e-9)) + (m === 2.5 ? 1 : 0)};
+}
+
+/**
+ * One plot: `series` is [{values, colour, width}] against `t` (same length), drawn in order
+ * for t in [x0, x1]; `title` top left, `note` top right. Long series are drawn as a min/max
+ * envelope per pixel column.
+ * Returns the number of samples in view.
+ */
+function drawPlot(canvas, t, series, {title, note, x0, x1}) {
+  const dpr = window.devicePixelRatio || 1, w = canvas.clientWidth, h = canvas.clientHeight;
+  if (canvas.width !== Math.round(w * dpr) || canvas.height !== Math.round(h * dpr)) {
+    canvas.width = Math.round(w * dpr);
+    canvas.height = Math.round(h * dpr);
+  }
+  const g = canvas.getContext("2d");
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.clearRect(0, 0, w, h);
+  const L = 62, R = 10, T = 20, B = 22, pw = w - L - R, ph = h - T - B;
+  let i0 = 0, i1 = t.length;
+  while (i0 < i1 && t[i0] < x0) i0++;
+  while (i1 > i0 && t[i1 - 1] > x1) i1--;
+  let lo = Infinity, hi = -Infinity;
+  for (const s of series) {
+    for (let i = i0; i < i1; i++) { lo = Math.min(lo, s.values[i]); hi = Math.max(hi, s.values[i]); }
+  }
+  if (!(hi >= lo)) { lo = -1; hi = 1; }
+  const pad = Math.max((hi - lo) * 0.06, 1e-3); // at least 1 mdeg/s or 1 mg either side
+  lo -= pad; hi += pad;
+  const X = (v) => L + ((v - x0) / (x1 - x0 || 1)) * pw, Y = (v) => T + (1 - (v - lo) / (hi - lo)) * ph;
+
+  g.font = "11px 'DejaVu Sans', sans-serif";
+  g.lineWidth = 1;
+  g.strokeStyle = "#e4e7eb";
+  g.fillStyle = "#555";
+  const {step: ys, digits: yDigits} = niceStep(hi - lo, 5);
+  g.textAlign = "right"; g.textBaseline = "middle";
+  for (let v = Math.ceil(lo / ys) * ys; v <= hi; v += ys) {
+    g.beginPath(); g.moveTo(L, Y(v)); g.lineTo(L + pw, Y(v)); g.stroke();
+    g.fillText((Math.abs(v) < ys / 1e6 ? 0 : v).toFixed(yDigits), L - 4, Y(v)); // no "-0.0"
+  }
+  const {step: xs, digits: xDigits} = niceStep(x1 - x0 || 1, 6);
+  g.textAlign = "center"; g.textBaseline = "top";
+  for (let v = Math.ceil(x0 / xs) * xs; v <= x1 + 1e-9; v += xs) {
+    g.beginPath(); g.moveTo(X(v), T); g.lineTo(X(v), T + ph); g.stroke();
+    g.fillText(v.toFixed(xDigits), X(v), T + ph + 4);
+  }
+  g.strokeStyle = "#9aa1a9";
+  g.strokeRect(L, T, pw, ph);
+
+  g.save();
+  g.beginPath(); g.rect(L, T, pw, ph); g.clip();
+  for (const s of series) {
+    g.strokeStyle = s.colour; g.lineWidth = s.width || 1; g.lineJoin = "round";
+    g.beginPath();
+    if (i1 - i0 > 2 * pw) { // envelope: min and max of each pixel column
+      let col = -1, mn = 0, mx = 0;
+      const flush = () => { if (col >= 0) { g.lineTo(col, Y(mn)); g.lineTo(col, Y(mx)); } };
+      for (let i = i0; i < i1; i++) {
+        const c = Math.floor(X(t[i])), v = s.values[i];
+        if (c !== col) { flush(); col = c; mn = mx = v; } else { mn = Math.min(mn, v); mx = Math.max(mx, v); }
+      }
+      flush();
+    } else for (let i = i0; i < i1; i++) g.lineTo(X(t[i]), Y(s.values[i]));
+    g.stroke();
+  }
+  g.restore();
+
+  g.textAlign = "left"; g.textBaseline = "top"; g.fillStyle = "#222";
+  g.font = "bold 12px 'DejaVu Sans', sans-serif";
+  g.fillText(title, L, 3);
+  g.font = "11px 'DejaVu Sans', sans-serif"; g.fillStyle = "#555";
+  g.textAlign = "right";
+  g.fillText(note, L + pw, 4);
+  return i1 - i0;
+}
+
+/** Six canvases in `container`: gyro | accel by row x, y, z. */
+function makeGrid(container) {
+  const grid = {};
+  for (const a of AXES) for (const [sensor] of PANELS) {
+    const c = el("canvas", {"data-plot": `${sensor}_${a}`});
+    container.append(c);
+    grid[`${sensor}_${a}`] = c;
+  }
+  return grid;
+}
+
+/** Mean and standard deviation of measured - truth for t in [x0, x1]. */
+function errorStats(t, measured, truth, x0, x1) {
+  let n = 0, sum = 0, sum2 = 0;
+  for (let i = 0; i < t.length; i++) {
+    if (t[i] < x0 || t[i] > x1) continue;
+    const e = measured[i] - truth[i];
+    n++; sum += e; sum2 += e * e;
+  }
+  const mean = sum / n;
+  return {mean, sd: Math.sqrt(Math.max(0, sum2 / n - mean * mean))};
+}
+
+/** Draw measured (colour) over truth (wide grey) from dps_g columns in every panel, with the
+ * error's mean and standard deviation in view; returns the samples in view. */
+function drawGrid(grid, cols, x0, x1) {
+  let n = 0;
+  for (const a of AXES) for (const [sensor, u, label, small, scale] of PANELS) {
+    const measured = cols[`${sensor}_${a}_${u}`], truth = cols[`${sensor}_true_${a}_${u}`];
+    const series = [{values: measured, colour: COLOURS[a], width: 1.2}];
+    let note = "";
+    if (truth) {
+      series.unshift({values: truth, colour: "rgba(0, 0, 0, 0.25)", width: 4});
+      const e = errorStats(cols.t_s, measured, truth, x0, x1);
+      note = `error mean ${fmt(e.mean * scale, 2)}, sd ${fmt(e.sd * scale, 2)} ${small}`;
+    }
+    const title = `${sensor} ${a} [${label}]`;
+    n = drawPlot(grid[`${sensor}_${a}`], cols.t_s, series, {title, note, x0, x1});
+  }
+  return n;
+}
+
+// ---------------------------------------------------------------------------------- batch
+
+/** The editor's document with the output the plots need (the editor is not changed):
+ * measured and true gyro and accel in deg/s and g, plus counts where the sampling has them. */
+function asPlotted(doc, facts, counts = true) {
+  const fields = ["si", "truth"];
+  if (counts && facts.sampling !== "ideal") fields.push("counts");
+  return {...doc, output: {...(doc.output || {}), fields, units: "dps_g"}};
+}
+
+let batchGrid = null;
+
+async function runBatch() {
+  const v = await validate();
+  if (!v) return;
+  if (v.facts.n_samples > MAX_PLOT_SAMPLES) {
+    status(`${v.facts.n_samples} samples: the page plots at most ${MAX_PLOT_SAMPLES}; use Download CSV or ` +
+           "`imutwin simulate`");
+    return;
+  }
+  const doc = asPlotted(v.doc, v.facts);
+  imutwin.lastRun = doc;
+  status("running…");
+  const t = performance.now();
+  const r = await api("v1/simulations?format=json", JSON.stringify(doc));
+  if (!r.ok) { showProblem(r.body); return; }
+  const b = r.body, cols = b.columns;
+  const n = drawGrid(batchGrid, cols, cols.t_s[0], cols.t_s[cols.t_s.length - 1]);
+  const s = $("batch-summary");
+  s.textContent = `${b.n_samples} samples at ${fmt(b.output_rate_hz)} Hz, seed ${b.seed}, ` +
+    `model ${b.model_version}`;
+  s.dataset.samples = String(n);
+  s.dataset.firstGyroX = String(cols.gyro_x_dps[0]);
+  showCounts(cols);
+  status(`ran ${b.n_samples} samples in ${((performance.now() - t) / 1000).toFixed(2)} s`,
+         {model: r.headers.get("x-imutwin-model-version"), seed: r.headers.get("x-imutwin-seed")});
+}
+
+function showCounts(cols) {
+  const names = ["gyro_x_counts", "gyro_y_counts", "gyro_z_counts", "accel_x_counts", "accel_y_counts",
+                 "accel_z_counts", "temp_counts"];
+  if (!cols.gyro_x_counts) {
+    $("counts").replaceChildren("No counts: the ideal sampling has no ADC.");
+    return;
+  }
+  const head = el("tr", {}, el("th", {}, "t_s"), ...names.map((c) => el("th", {}, c.replace("_counts", ""))));
+  const rows = [];
+  for (let i = 0; i < Math.min(COUNTS_ROWS, cols.t_s.length); i++) {
+    const cells = names.map((c) => el("td", {}, String(cols[c][i])));
+    rows.push(el("tr", {}, el("td", {}, cols.t_s[i].toFixed(3)), ...cells));
+  }
+  $("counts").replaceChildren(el("table", {}, el("thead", {}, head), el("tbody", {}, ...rows)));
+}
+
+async function downloadCsv() {
+  if (editor.parse() === null) return;
+  status("simulating for download…");
+  const r = await fetch("v1/simulations?format=csv", {method: "POST", body: editor.text,
+                                                       headers: {"Content-Type": "application/json"}});
+  if (!r.ok) { showProblem(await r.json()); return; }
+  const name = (JSON.parse(editor.text).name || "imutwin").replace(/[^\w.-]+/g, "-").slice(0, 60);
+  const a = el("a", {href: URL.createObjectURL(await r.blob()), download: `${name}.csv`});
+  a.click();
+  setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  status(`downloaded ${r.headers.get("x-imutwin-samples")} samples as CSV`,
+         {model: r.headers.get("x-imutwin-model-version"), seed: r.headers.get("x-imutwin-seed")});
+}
+
+// --------------------------------------------------------------------------------- stream
+
+let live = null; // the open stream: socket, counters and the window of samples
+let streamGrid = null;
+
+function logStream(text) {
+  const log = $("stream-log");
+  log.prepend(el("li", {}, `${new Date().toLocaleTimeString()}  ${text}`));
+  while (log.children.length > 40) log.lastChild.remove();
+}
+
+function streamButtons(stateText) {
+  $("stream-state").textContent = stateText;
+  $("stream-state").dataset.state = stateText;
+  const open = live !== null && live.ws.readyState <= WebSocket.OPEN && stateText !== "ended";
+  $("stream-start").disabled = open;
+  $("stream-stop").disabled = !open;
+  $("stream-pause").disabled = !open || stateText !== "streaming";
+  $("stream-resume").disabled = !open || stateText !== "paused";
+}
+
+async function startStream() {
+  const v = await validate();
+  if (!v) return;
+  const speed = Number($("stream-speed").value);
+  const doc = asPlotted(v.doc, v.facts, false);
+  const options = {format: "json", pace: "realtime", speed, heartbeat_s: 2,
+                   samples_per_frame: Math.max(1, Math.round(v.facts.output_rate_hz * speed / FRAMES_PER_S))};
+  imutwin.lastStart = {type: "start", scenario: doc, options};
+  const url = new URL("v1/streams", location.href);
+  url.protocol = url.protocol === "https:" ? "wss:" : "ws:";
+  const ws = new WebSocket(url);
+  live = {ws, frames: 0, samples: 0, gaps: 0, pausedTotalS: 0, t0: 0, rate: 0, speed, lateMs: 0,
+          lateMaxMs: 0, names: [], cols: {}, dirty: false};
+  imutwin.stream = live;
+  $("stream-plots").replaceChildren();
+  streamGrid = makeGrid($("stream-plots"));
+  for (const id of ["stream-frames", "stream-samples", "stream-gaps"]) $(id).textContent = "0";
+  streamButtons("connecting");
+  const current = () => live !== null && live.ws === ws; // a later stream replaces this one
+  ws.onopen = () => ws.send(JSON.stringify(imutwin.lastStart));
+  ws.onmessage = (ev) => {
+    if (current() && typeof ev.data === "string") onStreamMessage(JSON.parse(ev.data));
+  };
+  ws.onerror = () => { if (current()) logStream("connection error"); };
+  ws.onclose = (ev) => {
+    if (!current()) return;
+    if (ev.code !== 1000) logStream(`closed ${ev.code}${ev.reason ? ": " + ev.reason : ""}`);
+    streamButtons("ended");
+  };
+}
+
+function onStreamMessage(m) {
+  const s = live;
+  switch (m.type) {
+    case "start":
+      s.t0 = performance.now();
+      s.rate = m.output_rate_hz;
+      s.names = m.columns.map((c) => c.name);
+      for (const name of s.names) s.cols[name] = [];
+      logStream(`start: ${m.n_samples} samples at ${fmt(m.output_rate_hz)} Hz × ${m.speed}, ` +
+                `${m.samples_per_frame} per frame, ${m.n_frames} frames`);
+      status(`streaming ${m.stream_id.slice(0, 8)}`, {model: m.model_version, seed: m.seed});
+      streamButtons("streaming");
+      break;
+    case "data": onFrame(m); break;
+    case "gap":
+      s.gaps += 1;
+      $("stream-gaps").textContent = String(s.gaps);
+      logStream(`gap: frames ${m.first_seq}–${m.last_seq} (${m.n_samples} samples) skipped: ${m.reason}`);
+      break;
+    case "paused": logStream(`paused before frame ${m.seq_next}`); streamButtons("paused"); break;
+    case "resumed":
+      s.pausedTotalS = m.paused_total_s;
+      logStream(`resumed at frame ${m.seq_next} (paused ${fmt(m.paused_total_s, 3)} s in all)`);
+      streamButtons("streaming");
+      break;
+    case "heartbeat": logStream(`heartbeat: next frame ${m.seq_next}${m.paused ? ", paused" : ""}`); break;
+    case "end": {
+      const l = m.lateness_s;
+      const late = l ? `; server lateness p50 ${ms(l.p50)}, p99 ${ms(l.p99)}, max ${ms(l.max)}` : "";
+      logStream(`end: ${m.reason}, ${m.frames_sent} frames, ${m.samples_sent} samples, ` +
+                `${m.gaps} gaps${late}`);
+      status(`stream ${m.reason}`);
+      streamButtons("ended");
+      break;
+    }
+    case "error": showProblem(m.problem, "/scenario"); logStream(`error: ${m.problem.detail}`); break;
+    default: break; // pong, and types added later
+  }
+}
+
+const ms = (seconds) => `${(seconds * 1000).toFixed(1)} ms`;
+
+function onFrame(m) {
+  const s = live;
+  s.frames += 1;
+  s.samples += m.n;
+  // the frame's deadline on this page's clock: start + pauses + its last sample's time / speed
+  const due = s.t0 + 1000 * (s.pausedTotalS + (m.first_sample + m.n) / (s.rate * s.speed));
+  s.lateMs = performance.now() - due;
+  s.lateMaxMs = Math.max(s.lateMaxMs, s.lateMs);
+  for (const name of s.names) s.cols[name].push(...m.columns[name]);
+  const t = s.cols.t_s, keep = Number($("stream-window").value);
+  const old = t.findIndex((v) => v >= t[t.length - 1] - keep);
+  if (old > 1000 || old > t.length / 2) for (const name of s.names) s.cols[name].splice(0, old);
+  $("stream-frames").textContent = String(s.frames);
+  $("stream-seq").textContent = String(m.seq);
+  $("stream-samples").textContent = String(s.samples);
+  $("stream-time").textContent = `${t[t.length - 1].toFixed(2)} s`;
+  $("stream-late").textContent = `${s.lateMs.toFixed(1)} ms (max ${s.lateMaxMs.toFixed(1)})`;
+  if (!s.dirty) {
+    s.dirty = true;
+    requestAnimationFrame(() => {
+      s.dirty = false;
+      const tt = s.cols.t_s, end = tt[tt.length - 1], span = Number($("stream-window").value);
+      drawGrid(streamGrid, s.cols, Math.max(0, end - span), Math.max(span, end));
+    });
+  }
+}
+
+function control(type) {
+  if (live && live.ws.readyState === WebSocket.OPEN) live.ws.send(JSON.stringify({type}));
+}
+
+// ----------------------------------------------------------------------------------- init
+
+/** A button's handler: the action buttons are disabled while it runs, and a failure (the
+ * service unreachable) goes to the status line. */
+const busy = (action) => async () => {
+  const buttons = ["validate", "run", "download"].map($);
+  for (const b of buttons) b.disabled = true;
+  try {
+    await action();
+  } catch (e) {
+    status(`failed: ${e.message}`);
+  } finally {
+    for (const b of buttons) b.disabled = false;
+  }
+};
+
+function syncPreset(doc) {
+  const name = (doc.sensor && doc.sensor.preset) || "mpu6050";
+  $("preset").value = imutwin.presets.some((p) => p.name === name) ? name : "";
+}
+
+/** Put a preset into the document. MPU-6050 presets take `sensor.chip` registers, the other
+ * chips `sensor.odr` (docs/api.md): switching between the two kinds swaps those members, and
+ * switching back restores what was there. */
+const stash = {chip: undefined, odr: undefined};
+function applyPreset(name) {
+  const doc = editor.parse();
+  const p = imutwin.presets.find((x) => x.name === name);
+  if (doc === null || !p) return;
+  const sensor = {...(doc.sensor || {}), preset: name};
+  if ((sensor.sampling || "chip") === "chip") {
+    const [keep, drop] = p.chip === "mpu6050" ? ["chip", "odr"] : ["odr", "chip"];
+    if (sensor[drop] !== undefined) { stash[drop] = sensor[drop]; delete sensor[drop]; }
+    if (sensor[keep] === undefined && stash[keep] !== undefined) sensor[keep] = stash[keep];
+    if (keep === "odr" && sensor.odr === undefined) sensor.odr = {odr_hz: 100};
+  }
+  editor.set({...doc, sensor});
+  return validate();
+}
+
+function loadExample(key) {
+  editor.set(EXAMPLES[key]);
+  clearProblem();
+  return validate();
+}
+
+async function init() {
+  const ex = $("example");
+  for (const [key, doc] of Object.entries(EXAMPLES)) ex.append(el("option", {value: key}, doc.name));
+  ex.value = DEFAULT_EXAMPLE;
+  batchGrid = makeGrid($("batch-plots"));
+  const ta = $("scenario");
+  ta.addEventListener("input", () => editor.mark([]));
+  ta.addEventListener("scroll", () => { $("backdrop").scrollTop = ta.scrollTop; });
+  ta.addEventListener("keydown", (e) => { if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) validate(); });
+  ex.addEventListener("change", busy(() => loadExample(ex.value)));
+  $("preset").addEventListener("change", busy(() => applyPreset($("preset").value)));
+  $("validate").addEventListener("click", busy(validate));
+  $("run").addEventListener("click", busy(runBatch));
+  $("download").addEventListener("click", busy(downloadCsv));
+  $("stream-start").addEventListener("click", busy(startStream));
+  $("stream-pause").addEventListener("click", () => control("pause"));
+  $("stream-resume").addEventListener("click", () => control("resume"));
+  $("stream-stop").addEventListener("click", () => control("stop"));
+  streamButtons("idle");
+  try {
+    const [ready, presets] = await Promise.all([api("readyz"), api("v1/presets")]);
+    imutwin.presets = presets.body.presets;
+    for (const p of imutwin.presets) {
+      $("preset").append(el("option", {value: p.name}, `${p.name}: ${p.title}`));
+    }
+    $("preset").dataset.loaded = String(imutwin.presets.length);
+    status(ready.ok ? "ready" : `not ready: ${ready.body.detail}`, {model: ready.body.model_version});
+  } catch (e) {
+    status(`cannot reach the service: ${e.message}`);
+  }
+  await busy(() => loadExample(DEFAULT_EXAMPLE))();
+}
+
+document.addEventListener("DOMContentLoaded", init);

@@ -1,0 +1,276 @@
+"""The dashboard (``GET /dashboard``) in a real browser: Debian's chromium driven by
+playwright (never a downloaded browser) against a real uvicorn on 127.0.0.1.
+
+The journey is the one a person takes: the presets come from the API, Validate shows the
+facts, a bad field is pointed at in the editor, Run draws the batch the API returns (the
+test POSTs the same document and compares), and a live stream runs, pauses (the frame
+counter stands still), resumes and stops. No page error and no console error is allowed,
+and every request the page makes goes to the service.
+
+Without /usr/bin/chromium (or playwright) the browser tests skip, unless CI is set: CI must
+run them. The screenshot goes to the test's tmp dir; with IMUTWIN_UPDATE_DOCS_IMAGES=1 it
+also replaces docs/img/dashboard.png (so a plain test run leaves the work tree alone).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from service.settings import Settings
+from sim_core import MODEL_VERSION
+from tests.test_ws_streams import LiveServer, live_server
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+STEP_MS = 10_000  # any one wait in the page; the whole file runs in about 15 s
+PAPER = json.loads((EXAMPLES / "paper-three-planes.json").read_text())
+
+
+def _browser_or_skip() -> Any:
+    """playwright's sync API, or skip (fail under CI) saying what is missing."""
+    missing = None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        missing = "the playwright package is not installed (pip install -e '.[test]')"
+    if missing is None and not Path(CHROMIUM).exists():
+        missing = f"{CHROMIUM} is missing (apt-get install chromium)"
+    if missing is not None:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the dashboard's browser tests: {missing}")
+        pytest.skip(missing)
+    return sync_playwright
+
+
+@pytest.fixture(scope="module")
+def srv() -> Iterator[LiveServer]:
+    with live_server(Settings(log_level="warning", max_stream_duration_s=600.0)) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    sync_playwright = _browser_or_skip()
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+class Page:
+    """A fresh page on the dashboard that records page errors, console errors and requests."""
+
+    def __init__(self, browser: Any, base: str) -> None:
+        self.context = browser.new_context(viewport={"width": 1440, "height": 1000}, accept_downloads=True)
+        self.page = self.context.new_page()
+        self.page.set_default_timeout(STEP_MS)
+        self.errors: list[str] = []
+        self.console: list[tuple[str, str]] = []
+        self.requests: list[str] = []
+        self.sockets: list[str] = []
+        self.page.on("pageerror", lambda exc: self.errors.append(str(exc)))
+        self.page.on("console", lambda m: self.console.append((m.text, m.location.get("url", "")))
+                     if m.type == "error" else None)
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.on("websocket", lambda ws: self.sockets.append(ws.url))
+        self.page.goto(f"{base}/")
+        self.page.wait_for_selector('#facts[data-n="1"]')  # initialised: the default example validated
+
+    def text(self, selector: str) -> str:
+        return str(self.page.inner_text(selector)).strip()
+
+    def frames(self) -> int:
+        return int(self.text("#stream-frames"))
+
+    def validated(self, action: Callable[[], None]) -> None:
+        """Do ``action`` and wait for the facts of the validation it starts."""
+        shown = int(self.page.get_attribute("#facts", "data-n") or 0)
+        action()
+        self.page.wait_for_selector(f'#facts[data-n="{shown + 1}"]:not([hidden])')
+
+    def wait_frames_above(self, n: int) -> None:
+        self.page.wait_for_function("n => Number(document.getElementById('stream-frames').textContent) > n",
+                                    arg=n)
+
+
+@pytest.fixture()
+def page(browser: Any, srv: LiveServer) -> Iterator[Page]:
+    p = Page(browser, srv.http)
+    try:
+        yield p
+    finally:
+        p.context.close()
+
+
+def _problem_422(console: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """Chromium logs every 4xx response as a console error; the deliberate 422s of an invalid
+    scenario are expected, anything else is not."""
+    return [(t, u) for t, u in console
+            if not (u.endswith("/v1/scenarios/validate") and "status of 422" in t)]
+
+
+def test_routes(srv: LiveServer) -> None:
+    r = httpx.get(f"{srv.http}/", follow_redirects=False, timeout=5.0)
+    assert r.status_code == 307 and r.headers["location"] == "dashboard"
+    r = httpx.get(f"{srv.http}/", follow_redirects=True, timeout=5.0)
+    assert r.url.path == "/dashboard" and r.headers["content-type"] == "text/html; charset=utf-8"
+    assert "connect-src 'self'" in r.headers["content-security-policy"]
+    assert '<script src="dashboard/dashboard.js"' in r.text
+    for name, media in (("dashboard.js", "text/javascript"), ("dashboard.css", "text/css")):
+        a = httpx.get(f"{srv.http}/dashboard/{name}", timeout=5.0)
+        assert a.status_code == 200 and a.headers["content-type"].startswith(media)
+    bad = httpx.get(f"{srv.http}/dashboard/..%2Fapp.py", timeout=5.0)
+    assert bad.status_code == 404 and bad.headers["content-type"] == "application/problem+json"
+    paths = httpx.get(f"{srv.http}/openapi.json", timeout=5.0).json()["paths"]
+    assert not [p for p in paths if p == "/" or p.startswith("/dashboard")]  # not part of the API
+
+
+def test_embedded_examples_are_the_example_files(page: Page) -> None:
+    embedded = page.page.evaluate("window.imutwin.examples")
+    assert embedded, "no examples in the page"
+    for name, doc in embedded.items():
+        assert doc == json.loads((EXAMPLES / f"{name}.json").read_text()), name
+    assert page.page.input_value("#example") == "paper-three-planes"
+    assert json.loads(page.page.input_value("#scenario")) == PAPER
+
+
+def test_journey(page: Page, srv: LiveServer, tmp_path: Path) -> None:
+    with httpx.Client(base_url=srv.http, timeout=10.0) as api:
+        _journey(page, srv, api, tmp_path)
+
+
+def _journey(page: Page, srv: LiveServer, api: httpx.Client, tmp_path: Path) -> None:
+    p = page.page
+    assert p.url == f"{srv.http}/dashboard"
+
+    # the presets dropdown is filled from GET /v1/presets
+    p.wait_for_selector("#preset[data-loaded]")
+    names = [x["name"] for x in api.get("/v1/presets").json()["presets"]]
+    assert p.eval_on_selector_all("#preset option", "os => os.map(o => o.value)") == ["", *names]
+    assert p.input_value("#preset") == "mpu6050"
+
+    # Validate: the derived facts, as the API computes them
+    page.validated(lambda: p.click("#validate"))
+    facts = api.post("/v1/scenarios/validate", json=PAPER).json()["facts"]
+    assert page.text("[data-fact=n_samples]") == str(facts["n_samples"]) == "2000"
+    assert page.text("[data-fact=output_rate_hz]").startswith("100 Hz")
+    rms = facts["noise_rms"]
+    assert page.text("[data-fact=noise_gyro]") == " · ".join(
+        f"{a} {v:.3g}" for a, v in zip("xyz", rms["gyro_dps"], strict=True)) + " deg/s"
+    assert f"x {rms['accel_mg'][0]:.3g}" in page.text("[data-fact=noise_accel]")
+    assert page.text("#status-model") == MODEL_VERSION and page.text("#status-seed") == "1"
+
+    # a preset of another chip takes sensor.odr instead of the MPU-6050's registers, and back
+    page.validated(lambda: p.select_option("#preset", "icm42688p"))
+    assert json.loads(p.input_value("#scenario"))["sensor"] == {"preset": "icm42688p", "odr": {"odr_hz": 100}}
+    assert page.text("[data-fact=n_samples]") == "2000"
+    page.validated(lambda: p.select_option("#preset", "mpu6050"))
+    assert json.loads(p.input_value("#scenario")) == PAPER
+
+    # an error: the problem's field pointer is listed, marked in the editor, and selects the field
+    good = p.input_value("#scenario")
+    assert '"dlpf_cfg": 3' in good
+    p.fill("#scenario", good.replace('"dlpf_cfg": 3', '"dlpf_cfg": 9'))
+    p.click("#validate")
+    ptr = "/sensor/chip/dlpf_cfg"
+    p.wait_for_selector(f'#problem button.ptr[data-pointer="{ptr}"]')
+    assert "422" in page.text("#problem") and "less than or equal to 7" in page.text("#problem")
+    assert page.text(f'#backdrop mark[data-pointer="{ptr}"]') == '"dlpf_cfg": 9'
+    p.locator(".editor-pane").screenshot(path=str(tmp_path / "dashboard-error.png"))
+    p.click(f'#problem button.ptr[data-pointer="{ptr}"]')
+    assert p.evaluate("(() => { const t = document.getElementById('scenario');"
+                      " return t.value.slice(t.selectionStart, t.selectionEnd); })()") == '"dlpf_cfg": 9'
+    # broken JSON is located by the page itself (no request)
+    p.fill("#scenario", good.replace('"seed": 1,', '"seed": 1'))
+    p.click("#validate")
+    p.wait_for_selector("#problem:not([hidden]) >> text=not valid JSON")
+    assert p.query_selector("#backdrop mark") is not None
+    p.fill("#scenario", good)
+
+    # Run: the plots are drawn from the batch the API returns for the document the page sent
+    p.click("#run")
+    p.wait_for_selector("#batch-summary[data-samples]")
+    sent = p.evaluate("window.imutwin.lastRun")
+    assert sent == {**PAPER, "output": {"fields": ["si", "truth", "counts"], "units": "dps_g"}}
+    batch = api.post("/v1/simulations?format=json", json=sent).json()
+    cols = batch["columns"]
+    summary = p.query_selector("#batch-summary")
+    assert summary is not None
+    assert int(summary.get_attribute("data-samples") or -1) == batch["n_samples"] == 2000
+    assert float(summary.get_attribute("data-first-gyro-x") or "nan") == cols["gyro_x_dps"][0]
+    drawn = p.evaluate("""(() => {
+        const c = document.querySelector('#batch-plots canvas[data-plot=gyro_x]');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let red = 0, grey = 0;
+        for (let i = 0; i < d.length; i += 4) {
+            const [r, g, b, a] = [d[i], d[i + 1], d[i + 2], d[i + 3]];
+            if (a > 128 && r > 150 && g < 90 && b < 90) red++;  // measured x (#c62828)
+            if (a > 40 && a < 100 && Math.abs(r - b) < 8) grey++;  // truth (black at alpha 0.25)
+        }
+        return {red, grey};
+    })()""")
+    assert drawn["red"] > 500 and drawn["grey"] > 500, drawn
+    first_row = p.eval_on_selector_all("#counts tbody tr:first-child td", "ts => ts.map(t => t.textContent)")
+    assert first_row[1:4] == [str(cols[f"gyro_{a}_counts"][0]) for a in "xyz"]
+    assert p.eval_on_selector_all("#counts tbody tr", "rs => rs.length") == 8
+    # Download CSV: the editor's document as written (its own output columns), through the API
+    with p.expect_download() as dl:
+        p.click("#download")
+    csv = Path(dl.value.path()).read_text().splitlines()
+    assert dl.value.suggested_filename.endswith(".csv") and len(csv) == 2001
+    as_written = api.post("/v1/simulations?format=json", json=PAPER).json()
+    assert csv[0].split(",") == as_written["columns_order"]
+    # the output members the page replaced change the columns, never the samples
+    assert as_written["columns"]["gyro_x_dps"] == cols["gyro_x_dps"]
+    assert as_written["columns"]["accel_z_g"] == cols["accel_z_g"]
+
+    # Live stream: frames arrive; pause stops the counter, resume restarts it, stop ends it
+    p.select_option("#stream-speed", "5")  # 5 s of stream per second: a full plot window soon
+    p.click("#stream-start")
+    p.wait_for_selector("#stream-state[data-state=streaming]")
+    page.wait_frames_above(20)
+    start = p.evaluate("window.imutwin.lastStart")
+    assert start["options"] == {"format": "json", "pace": "realtime", "speed": 5, "heartbeat_s": 2,
+                                "samples_per_frame": 25}  # 100 Hz x 5 / 20 frames per second
+    assert start["scenario"] == {**PAPER, "output": {"fields": ["si", "truth"], "units": "dps_g"}}
+    assert p.evaluate("window.imutwin.stream.cols.gyro_x_dps[0]") == cols["gyro_x_dps"][0]  # the batch's
+    assert page.text("#stream-late").endswith(")") and page.text("#stream-seq") != "–"
+    p.click("#stream-pause")
+    p.wait_for_selector("#stream-state[data-state=paused]")
+    paused_at = page.frames()
+    time.sleep(1.0)  # 20 frames would have come
+    assert page.frames() == paused_at
+    p.click("#stream-resume")
+    p.wait_for_selector("#stream-state[data-state=streaming]")
+    page.wait_frames_above(paused_at + 20)
+    p.click("#stream-stop")
+    p.wait_for_selector("#stream-state[data-state=ended]")
+    log = page.text("#stream-log")
+    assert "paused before frame" in log and "resumed at frame" in log and "end: stopped" in log
+    assert page.text("#status-seed") == "1"
+
+    p.screenshot(path=str(tmp_path / "dashboard.png"), full_page=True)
+    for name in ("dashboard.png", "dashboard-error.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        if os.environ.get("IMUTWIN_UPDATE_DOCS_IMAGES") == "1":
+            shutil.copyfile(tmp_path / name, ROOT / "docs" / "img" / name)
+
+    assert page.errors == []
+    assert _problem_422(page.console) == []
+    outside = [u for u in page.requests if not (u.startswith(srv.http + "/") or u.startswith("data:"))]
+    assert outside == []
+    assert page.sockets == [srv.ws("/v1/streams")]
