@@ -15,6 +15,7 @@ every update takes a lock. Series:
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 from collections.abc import Sequence
@@ -115,6 +116,17 @@ class Histogram(_Metric):
                 if x <= b:
                     self._counts[i] += 1
                     break
+
+    def bucket_index(self, x: float) -> int:
+        """The bucket :meth:`observe` counts ``x`` in (for callers that count in batches)."""
+        return bisect.bisect_left(self.buckets, x)
+
+    def add_counts(self, counts: Sequence[int], total: float) -> None:
+        """Merge observations counted by the caller: ``counts[i]`` in bucket i, sum ``total``."""
+        with self._lock:
+            self._sum += total
+            for i, c in enumerate(counts):
+                self._counts[i] += c
 
     def render(self) -> list[str]:
         with self._lock:

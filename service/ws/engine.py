@@ -64,6 +64,7 @@ PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
 MIN_LAG_S = 0.1  # a real-time stream may fall at least this far behind before its policy applies
+HIST_BATCH = 16  # frames' lateness counted locally before it goes to the shared histogram
 
 
 # ----------------------------------------------------------------------------- generation
@@ -395,7 +396,8 @@ class Stream:
         Raises :class:`~service.ws.common.CloseRequest` for policy 'close'.
 
         The common case - a frame queued, not paused, its deadline before the next heartbeat
-        - takes one timed sleep and one send; everything else goes through the slow paths."""
+        - takes one timed sleep and one send; everything else goes through the slow paths.
+        Lateness goes to the app's histogram in batches (``HIST_BATCH`` frames)."""
         p = self.plan
         f = p.options.samples_per_frame
         realtime = p.realtime
@@ -406,54 +408,66 @@ class Stream:
         loop = self._loop
         q = self.queue
         hist = self._metrics.stream_lateness
+        bounds, counts, total, batched = hist.buckets, [0] * len(hist.buckets), 0.0, 0
         stats = self.lateness
         self.t0 = self.last_sent = loop.time()
-        while True:
-            frame = q[0] if q else await self._next_frame()
-            if frame is None:
-                break
-            if frame.seq < self.skip_until:
-                q.popleft()
-                continue
-            due = 0.0
-            if realtime:
-                due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
-                if not self.paused and loop.time() < due <= self.last_sent + hb:
-                    await self._sleep_until(due)
-                due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
-            if self.paused or self.stop_requested or (realtime and loop.time() < due):
-                if not await self._wait_for(frame):
+        try:
+            while True:
+                frame = q[0] if q else await self._next_frame()
+                if frame is None:
                     break
-                continue  # re-read the queue head: a pause may have let the pump skip it
-            if realtime:
-                late = loop.time() - due
-                if late > max_lag:
-                    if p.options.policy == "close":
-                        why = (f"the client is {late:.3f} s behind; the queue holds {max_lag:.3f} s "
-                               "(policy 'close')")
-                        raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
-                    elapsed = loop.time() - self.t0 - self.paused_total
-                    due_seq = int(elapsed * per_s // f) - 1
-                    self.skip_until = min(p.n_frames - 1, max(frame.seq + 1, due_seq))
-                    continue  # the frame (and every other one before skip_until) goes next turn
-            if frame.seq != self._expected_seq:
-                await self._report_gap(frame.seq, frame.first_sample)
-            async with self._lock:
-                if self.paused:  # paused while we waited for the lock: send after resume
+                if frame.seq < self.skip_until:
+                    q.popleft()
                     continue
-                q.popleft()
-                await self._send_raw(frame.payload)
-                now = loop.time()
-                self.last_sent = now
-            if realtime:
-                late = now - due
-                hist.observe(late if late > 0.0 else 0.0)
-                stats.observe(late)
-            self._expected_seq = frame.seq + 1
-            self.frames_sent += 1
-            self.samples_sent += frame.n
-            if len(q) <= half:
-                self._wake_engine(self, not q)
+                due = 0.0
+                if realtime:
+                    due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+                    if not self.paused and loop.time() < due <= self.last_sent + hb:
+                        await self._sleep_until(due)
+                    due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+                if self.paused or self.stop_requested or (realtime and loop.time() < due):
+                    if not await self._wait_for(frame):
+                        break
+                    continue  # re-read the queue head: a pause may have let the pump skip it
+                if realtime:
+                    late = loop.time() - due
+                    if late > max_lag:
+                        if p.options.policy == "close":
+                            why = (f"the client is {late:.3f} s behind; the queue holds {max_lag:.3f} s "
+                                   "(policy 'close')")
+                            raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
+                        elapsed = loop.time() - self.t0 - self.paused_total
+                        due_seq = int(elapsed * per_s // f) - 1
+                        self.skip_until = min(p.n_frames - 1, max(frame.seq + 1, due_seq))
+                        continue  # the frame (and every other one before skip_until) goes next turn
+                if frame.seq != self._expected_seq:
+                    await self._report_gap(frame.seq, frame.first_sample)
+                async with self._lock:
+                    if self.paused:  # paused while we waited for the lock: send after resume
+                        continue
+                    q.popleft()
+                    await self._send_raw(frame.payload)
+                    now = loop.time()
+                    self.last_sent = now
+                if realtime:
+                    late = now - due
+                    if late < 0.0:
+                        late = 0.0
+                    counts[bisect.bisect_left(bounds, late)] += 1
+                    total += late
+                    batched += 1
+                    if batched >= HIST_BATCH:
+                        hist.add_counts(counts, total)
+                        counts, total, batched = [0] * len(bounds), 0.0, 0
+                    stats.observe(late)
+                self._expected_seq = frame.seq + 1
+                self.frames_sent += 1
+                self.samples_sent += frame.n
+                if len(q) <= half:
+                    self._wake_engine(self, not q)
+        finally:
+            if batched:
+                hist.add_counts(counts, total)
         if self.stop_requested and self._expected_seq < p.n_frames:
             return "stopped"
         await self._report_gap(p.n_frames, p.n_samples)  # skip_until < n_frames: normally nothing
