@@ -328,6 +328,22 @@ class NoiseGenerator:
         return out, tuple(new_state)
 
 
+def noise_series(params: NoiseParams, fs_hz: float, n: int, *, seed: int, stream_base: int = 200,
+                 block: int = 32768) -> Array:
+    """``n`` samples (n, 3) of one triad's noise, drawn block by block as a simulation does.
+
+    For analysis and tests of the noise model on its own; ``block`` must be a multiple of
+    :data:`MAX_DECIMATION`.
+    """
+    g = NoiseGenerator(params=params, fs_hz=fs_hz, stream_base=stream_base)
+    state = g.initial_state(seed)
+    out = []
+    for j in range(-(-n // block)):
+        x, state = g.block(state, j, block, seed)
+        out.append(x)
+    return np.concatenate(out)[:n]
+
+
 @dataclass(frozen=True, kw_only=True)
 class NoiseRecording:
     """A real rest recording used as noise (Kholopov's method): samples in SI at ``fs_hz``.

@@ -39,7 +39,7 @@ from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
 from sim_core.edge import DEG
 from sim_core.environment import STANDARD_GRAVITY_M_S2 as G0
 from sim_core.errors import AccelErrors, GyroErrors, apply_accel_errors
-from sim_core.noise import AccelNoise, GyroNoise, NoiseGenerator, NoiseParams
+from sim_core.noise import AccelNoise, GyroNoise, NoiseParams, noise_series
 from sim_core.recordings import packaged_raw
 from sim_core.simulation import IdealSampling, ImuModel, SimulationConfig, run
 from sim_core.temperature import LinearRampTemperature
@@ -48,15 +48,8 @@ REC_SETTINGS = Mpu6050Settings(dlpf_cfg=0, smplrt_div=79, fs_sel=0, afs_sel=0)
 
 
 def generate(params: NoiseParams, fs_hz: float, n: int, seed: int, stream: int) -> np.ndarray:
-    """(n, 3) noise drawn block by block exactly as the simulation does (tests/test_noise.py)."""
-    g = NoiseGenerator(params=params, fs_hz=fs_hz, stream_base=stream)
-    state = g.initial_state(seed)
-    out = []
-    block = 65536
-    for j in range(-(-n // block)):
-        x, state = g.block(state, j, block, seed)
-        out.append(x)
-    return np.concatenate(out)[:n]
+    """(n, 3) noise drawn block by block exactly as the simulation does."""
+    return noise_series(params, fs_hz, n, seed=seed, stream_base=stream, block=65536)
 
 
 def _edge_values(report: dict, sensor: str, key: str, section: str) -> np.ndarray:

@@ -19,18 +19,12 @@ from sim_core.noise import (
     NoiseParams,
     flicker_terms,
     gauss_markov_avar,
+    noise_series,
 )
 
 
 def generate(params: NoiseParams, fs_hz: float, n: int, seed: int) -> np.ndarray:
-    g = NoiseGenerator(params=params, fs_hz=fs_hz, stream_base=200)
-    state = g.initial_state(seed)
-    out = []
-    block = 32768
-    for j in range(-(-n // block)):
-        x, state = g.block(state, j, block, seed)
-        out.append(x)
-    return np.concatenate(out)[:n]
+    return noise_series(params, fs_hz, n, seed=seed)
 
 
 def test_white_noise_allan_coefficient_from_datasheet_density():
