@@ -3,26 +3,36 @@
 The server (``imutwin``'s app under uvicorn, one worker, the service's WebSocket options)
 runs in a subprocess; the clients run in this process (asyncio, the ``websockets`` client,
 one connection each), on the same machine. Every figure is printed next to its target and
-next to the **per-connection baseline** measured in the same run: a server with one task per
-connection that reads ``Simulation.read(samples_per_frame)`` in a worker thread per frame and
-sleeps to each deadline (deadlines from the start, so no drift; what the issue measured).
+next to two references measured in the same run:
+
+* the **per-connection baseline**: one task per connection that reads
+  ``Simulation.read(samples_per_frame)`` in a worker thread per frame and sleeps to each
+  deadline (deadlines from the start, so no drift): the design the issue measured;
+* the **floor**: a raw ASGI app (no framework, no generation) sending a prebuilt frame of the
+  same size on the same schedule: what uvicorn, the kernel, this client and this machine
+  allow now. No design can be much better than the floor.
+
+The machine's own scheduling noise is printed first and last (how late a 1 ms sleep wakes
+in a lone thread): on a shared virtual machine, stalls of 100 ms or more every second or
+two put a p99 of tens of milliseconds out of reach of anything, and the floor shows it.
 
 Lateness is measured by the client: arrival time minus the frame's deadline, ``t0 +
-(first_sample + n) / rate`` with ``t0`` the start message's arrival. Streams start one after
-another (the server generates each one's first block before answering), so each run lasts
-until every client has started plus a full window, and the figures count only frames that
-arrived while every stream was open ("all open"). Lost samples: expected minus received
-(gaps included).
+(first_sample + n) / rate`` with ``t0`` the start message's arrival. The engine also reports
+its own view (each stream's ``end`` message: send time against the deadline). Streams start
+one after another (the server generates each one's first block before answering), so each
+run lasts until every client has started plus a full window, and the figures count only
+frames that arrived while every stream was open ("all open"). Lost samples: expected minus
+received (gaps included).
 
 Targets (the WebSocket issue): 500 concurrent 1 kHz streams, frames of at most 50 ms, p99
 lateness <= 50 ms and no lost samples; one 8 kHz stream, p99 <= 10 ms. permessage-deflate
 collapses JSON streaming (the issue measured p99 5.5 s at 100 clients): shown with
 ``?deflate=1`` against the default (off).
 
-Run: ``python bench/bench_streams.py`` (about 6 minutes), ``--quick`` (about 1.5 minutes, 200
-clients), ``--grid`` (also the issue's baseline points: 100 and 300 clients of 10-sample
-frames, 300 and 1000 of 50-sample frames). Check the machine is otherwise idle: client and
-server share its cores.
+Run: ``python bench/bench_streams.py`` (about 7 minutes), ``--quick`` (200 clients, 15 s
+streams), ``--grid`` (also the issue's per-connection points: 100 and 300 clients of
+10-sample frames, 300 and 1000 of 50-sample frames). ``BENCH_GC_FREEZE=1`` runs the servers
+with ``gc.freeze()`` after startup (shorter full collections).
 """
 
 from __future__ import annotations
@@ -106,6 +116,53 @@ def baseline_app() -> Any:
     return app
 
 
+def floor_app() -> Any:
+    """No framework, no generation: a raw ASGI app sending a prebuilt binary frame of the
+    right size on the same schedule (one task per connection). What uvicorn, the kernel and
+    this client allow on this machine now: the floor every design sits on."""
+    from service.ws.frames import HEADER, MAGIC
+
+    async def app(scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] == "lifespan":
+            while True:
+                m = await receive()
+                await send({"type": m["type"] + ".complete"})
+                if m["type"] == "lifespan.shutdown":
+                    return
+        await receive()
+        await send({"type": "websocket.accept"})
+        doc = json.loads((await receive())["text"])
+        f = doc["options"]["samples_per_frame"]
+        rate = 1000.0 if "sensor" in doc["scenario"] else 8000.0  # the bench's 1 kHz and 8 kHz scenarios
+        n_samples = int(doc["scenario"]["duration_s"] * rate)
+        body = bytes(f * 7 * 8)
+        await send({"type": "websocket.send", "text": json.dumps(
+            {"type": "start", "output_rate_hz": rate, "n_samples": n_samples})})
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        for k in range(n_samples // f):
+            await asyncio.sleep(max(0.0, t0 + (k + 1) * f / rate - loop.time()))
+            head = HEADER.pack(MAGIC, 1, 0, 32, k, f, k * f, 127, len(body))
+            await send({"type": "websocket.send", "bytes": head + body})
+        await send({"type": "websocket.send", "text": '{"type": "end"}'})
+        await send({"type": "websocket.close", "code": 1000})
+
+    return app
+
+
+def machine_jitter(seconds: float = 5.0) -> str:
+    """How late a 1 ms sleep wakes up on this machine now (no network, one thread)."""
+    over = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        t = time.monotonic()
+        time.sleep(0.001)
+        over.append(time.monotonic() - t - 0.001)
+    o = np.asarray(over) * 1e3
+    return (f"a 1 ms sleep overshoots p50 {np.percentile(o, 50):.2f} ms, p99 {np.percentile(o, 99):.1f} ms, "
+            f"max {o.max():.0f} ms; {(o > 50).sum()} stalls > 50 ms in {seconds:g} s")
+
+
 def serve(impl: str, port: int) -> None:
     import uvicorn
 
@@ -114,7 +171,11 @@ def serve(impl: str, port: int) -> None:
     from service.ws.server import uvicorn_ws_options
 
     settings = Settings(max_streams=5000, max_stream_duration_s=3600.0, log_level="warning")
-    app = create_app(settings) if impl == "engine" else baseline_app()
+    app = create_app(settings) if impl == "engine" else baseline_app() if impl == "baseline" else floor_app()
+    if os.environ.get("BENCH_GC_FREEZE"):  # try: everything built so far out of the collector's way
+        import gc
+
+        gc.freeze()
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", **uvicorn_ws_options(settings))
 
 
@@ -162,6 +223,7 @@ class ClientResult:
     gaps: int = 0
     arrivals: list[float] = field(default_factory=list)
     lateness: list[float] = field(default_factory=list)
+    server_p99: float | None = None  # the end message's lateness_s.p99 (the engine's own view)
     error: str | None = None
 
 
@@ -193,6 +255,7 @@ async def one_client(url: str, scenario: dict[str, Any], options: dict[str, Any]
                         res.gaps += 1
                         continue
                     if d["type"] == "end":
+                        res.server_p99 = (d.get("lateness_s") or {}).get("p99")
                         break
                     continue
                 res.received += n
@@ -219,6 +282,7 @@ class RunResult:
     client_cpu: float
     ramp_s: float
     server_p99_bucket: str = ""
+    server_p99_ms: float | None = None  # median over streams of each stream's own p99 (engine)
 
 
 def _hist(text: str) -> dict[float, int]:
@@ -274,8 +338,11 @@ def run(impl: str, label: str, clients: int, scenario: dict[str, Any], options: 
         if total:
             le = next(k for k in sorted(diff) if diff[k] >= 0.99 * total)
             bucket = f"<= {le * 1e3:g} ms" if math.isfinite(le) else "> 2.5 s"
-    return RunResult(label=label, clients=clients, p50_ms=float(np.percentile(lat, 50)) * 1e3,
-                     p99_ms=float(np.percentile(lat, 99)) * 1e3, max_ms=float(np.max(lat)) * 1e3,
+    own = [r.server_p99 for r in ok if r.server_p99 is not None]
+    server_p99_ms = float(np.median(own)) * 1e3 if own else None
+    return RunResult(server_p99_ms=server_p99_ms, label=label, clients=clients,
+                     p50_ms=float(np.percentile(lat, 50)) * 1e3, p99_ms=float(np.percentile(lat, 99)) * 1e3,
+                     max_ms=float(np.max(lat)) * 1e3,
                      lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
                      window_s=max(0.0, t_first_end - t_all) if ok else 0.0, server_cpu=server_cpu,
                      client_cpu=client_cpu, ramp_s=t_all - t_wall0 if ok else math.nan,
@@ -284,6 +351,8 @@ def run(impl: str, label: str, clients: int, scenario: dict[str, Any], options: 
 
 def show(r: RunResult, target: str = "") -> None:
     bucket = f", server-side p99 bucket {r.server_p99_bucket}" if r.server_p99_bucket else ""
+    if r.server_p99_ms is not None:
+        bucket += f", streams' own p99 (median) {r.server_p99_ms:.1f} ms"
     err = f", {r.errors} clients failed" if r.errors else ""
     tail = f"  target: {target}" if target else ""
     print(f"  {r.label:<34} {r.clients:>5} clients: p50 {r.p50_ms:7.1f} ms  p99 {r.p99_ms:8.1f} ms  "
@@ -299,7 +368,7 @@ def verdict(r: RunResult, p99_ms: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--serve", choices=["engine", "baseline"], help=argparse.SUPPRESS)
+    ap.add_argument("--serve", choices=["engine", "baseline", "floor"], help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="200 clients, 15 s streams")
     ap.add_argument("--grid", action="store_true", help="also the issue's baseline points")
@@ -311,29 +380,35 @@ def main(argv: list[str] | None = None) -> int:
     n = args.clients or (200 if args.quick else 500)
     dur = 15.0 if args.quick else 30.0
     s1k = {**SCENARIO_1K, "duration_s": dur}
-    print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; "
-          f"1 kHz scenario: DLPF_CFG 3, SMPLRT_DIV 0, {dur:g} s per stream, fields si (7 columns)")
-    figures: list[tuple[RunResult, RunResult, str, float]] = []
+    print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; 1 kHz scenario: "
+          f"DLPF_CFG 3, SMPLRT_DIV 0, {dur:g} s per stream, fields si (7 columns)")
+    print(f"this machine now: {machine_jitter()}")
+    figures: list[tuple[str, float, RunResult, RunResult, RunResult]] = []
     for fmt in ("binary", "json"):
         opts = {"format": fmt, "samples_per_frame": 50}
         print(f"{n} x 1 kHz, 50-sample (50 ms) {fmt} frames:")
-        base = run("baseline", f"baseline {fmt}", n, s1k, opts)
+        floor = run("floor", "floor (prebuilt frames, raw ASGI)", n, s1k, opts) if fmt == "binary" else None
+        if floor is not None:
+            show(floor)
+        base = run("baseline", f"per-connection baseline, {fmt}", n, s1k, opts)
         show(base)
-        eng = run("engine", f"engine {fmt}", n, s1k, opts)
+        eng = run("engine", f"engine, {fmt}", n, s1k, opts)
         show(eng, f"p99 <= 50 ms, no loss -> {verdict(eng, 50)}")
-        figures.append((eng, base, f"{n} x 1 kHz, 50 ms {fmt} frames", 50.0))
+        figures.append((f"{n} x 1 kHz, 50 ms {fmt} frames", 50.0, eng, base, floor or figures[-1][4]))
     for spf in (8, 80):
         opts = {"format": "binary", "samples_per_frame": spf}
         print(f"1 x 8 kHz, {spf}-sample ({spf / 8:g} ms) binary frames:")
-        base = run("baseline", "baseline", 1, SCENARIO_8K, opts)
+        floor = run("floor", "floor", 1, SCENARIO_8K, opts)
+        show(floor)
+        base = run("baseline", "per-connection baseline", 1, SCENARIO_8K, opts)
         show(base)
         eng = run("engine", "engine", 1, SCENARIO_8K, opts)
         show(eng, f"p99 <= 10 ms -> {verdict(eng, 10)}")
-        figures.append((eng, base, f"1 x 8 kHz, {spf / 8:g} ms frames", 10.0))
+        figures.append((f"1 x 8 kHz, {spf / 8:g} ms frames", 10.0, eng, base, floor))
     m = 50 if args.quick else 100
     print(f"permessage-deflate, {m} x 1 kHz, 50 ms JSON frames (the issue: p99 5.5 s at 100 clients):")
     opts = {"format": "json", "samples_per_frame": 50}
-    show(run("engine", "engine, deflate off (default)", m, s1k, opts))
+    show(run("engine", "engine, deflate off (the default)", m, s1k, opts))
     show(run("engine", "engine, ?deflate=1", m, s1k, opts, deflate=True))
     if args.grid:
         print("the issue's per-connection points (10- and 50-sample binary frames, 1 kHz):")
@@ -341,12 +416,14 @@ def main(argv: list[str] | None = None) -> int:
             opts = {"format": "binary", "samples_per_frame": spf}
             show(run("baseline", f"baseline {spf}-sample", clients, s1k, opts))
             show(run("engine", f"engine {spf}-sample", clients, s1k, opts))
-    print("summary (engine vs the per-connection baseline of the same run):")
-    for eng, base, what, target in figures:
-        print(f"  {what:<32} engine p99 {eng.p99_ms:8.1f} ms, lost {eng.lost:>6} | baseline p99 "
-              f"{base.p99_ms:8.1f} ms, lost {base.lost:>6} | target p99 <= {target:g} ms, no loss: "
-              f"{'MET' if eng.p99_ms <= target and eng.lost == 0 and not eng.errors else 'NOT MET'}")
-    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    print("summary (client-side p99 lateness; the baseline and the floor measured in the same run):")
+    for what, target, eng, base, floor in figures:
+        ok = eng.p99_ms <= target and eng.lost == 0 and not eng.errors
+        own = f" (streams' own p99 {eng.server_p99_ms:.1f})" if eng.server_p99_ms is not None else ""
+        print(f"  {what:<30} engine {eng.p99_ms:7.1f} ms{own}, lost {eng.lost} | baseline "
+              f"{base.p99_ms:7.1f} ms, lost {base.lost} | floor {floor.p99_ms:7.1f} ms | "
+              f"target <= {target:g} ms, no loss: {'MET' if ok else 'NOT MET'}")
+    print(f"this machine at the end: {machine_jitter()}; load average {os.getloadavg()[0]:.2f}")
     return 0
 
 

@@ -143,7 +143,7 @@ class FrameSource:
                 payload = encode_binary(seq, first, parts, n, last, self.mask)
             else:
                 payload = encode_json(seq, first, parts, self.names, n, last)
-            out.append(Frame(seq, first, n, payload))
+            out.append((seq, first, n, payload))
         return out
 
 
@@ -320,7 +320,7 @@ class Stream:
         self._poke()
 
     def _seq_next(self) -> int:
-        return self.queue[0].seq if self.queue else self.source.next_seq
+        return self.queue[0][0] if self.queue else self.source.next_seq
 
     # --- sending ----------------------------------------------------------------------
 
@@ -349,7 +349,7 @@ class Stream:
 
     def deadline(self, frame: Frame) -> float:
         p = self.plan
-        return self.t0 + self.paused_total + (frame.first_sample + frame.n) / (p.rate_hz * p.speed)
+        return self.t0 + self.paused_total + (frame[1] + frame[2]) / (p.rate_hz * p.speed)
 
     async def _next_frame(self) -> Frame | None:
         while not self.queue:
@@ -416,15 +416,16 @@ class Stream:
                 frame = q[0] if q else await self._next_frame()
                 if frame is None:
                     break
-                if frame.seq < self.skip_until:
+                seq, first, n, payload = frame
+                if seq < self.skip_until:
                     q.popleft()
                     continue
                 due = 0.0
                 if realtime:
-                    due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+                    due = self.t0 + self.paused_total + (first + n) / per_s
                     if not self.paused and loop.time() < due <= self.last_sent + hb:
                         await self._sleep_until(due)
-                    due = self.t0 + self.paused_total + (frame.first_sample + frame.n) / per_s
+                    due = self.t0 + self.paused_total + (first + n) / per_s
                 if self.paused or self.stop_requested or (realtime and loop.time() < due):
                     if not await self._wait_for(frame):
                         break
@@ -438,15 +439,15 @@ class Stream:
                             raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
                         elapsed = loop.time() - self.t0 - self.paused_total
                         due_seq = int(elapsed * per_s // f) - 1
-                        self.skip_until = min(p.n_frames - 1, max(frame.seq + 1, due_seq))
+                        self.skip_until = min(p.n_frames - 1, max(seq + 1, due_seq))
                         continue  # the frame (and every other one before skip_until) goes next turn
-                if frame.seq != self._expected_seq:
-                    await self._report_gap(frame.seq, frame.first_sample)
+                if seq != self._expected_seq:
+                    await self._report_gap(seq, first)
                 async with self._lock:
                     if self.paused:  # paused while we waited for the lock: send after resume
                         continue
                     q.popleft()
-                    await self._send_raw(frame.payload)
+                    await self._send_raw(payload)
                     now = loop.time()
                     self.last_sent = now
                 if realtime:
@@ -460,9 +461,9 @@ class Stream:
                         hist.add_counts(counts, total)
                         counts, total, batched = [0] * len(bounds), 0.0, 0
                     stats.observe(late)
-                self._expected_seq = frame.seq + 1
+                self._expected_seq = seq + 1
                 self.frames_sent += 1
-                self.samples_sent += frame.n
+                self.samples_sent += n
                 if len(q) <= half:
                     self._wake_engine(self, not q)
         finally:
@@ -606,6 +607,7 @@ class StreamEngine:
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
                 out.append((s, kind, [], exc))
+            time.sleep(0)  # let the event loop take the GIL back after each stream (no convoy)
         end = time.perf_counter() + WORK_BUDGET_S
         for i, (s, kind, want) in enumerate(blocks):
             if i and time.perf_counter() > end:
@@ -613,6 +615,7 @@ class StreamEngine:
                 break
             if s.closed:
                 continue
+            time.sleep(0)
             try:
                 s.source.generate()
                 self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s

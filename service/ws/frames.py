@@ -30,7 +30,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 import orjson
@@ -104,13 +104,10 @@ def binary_layout(columns: Sequence[WireColumn]) -> dict[str, Any]:
     }
 
 
-class Frame(NamedTuple):
-    """One encoded data frame: what the sender needs to schedule and count it."""
-
-    seq: int
-    first_sample: int
-    n: int
-    payload: bytes | str  # bytes: a binary message; str: a text (JSON) message
+# One encoded data frame: (seq, first_sample, n, payload); payload bytes is a binary message,
+# str a text (JSON) one. A plain tuple of atomic values: the garbage collector untracks it, so
+# queued frames do not make full collections longer.
+Frame = tuple[int, int, int, bytes | str]
 
 
 class ColumnBuffer:
