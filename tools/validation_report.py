@@ -329,8 +329,8 @@ orientations (another power-on). Source and licence: the dataset README
 
 ## 1. Characterisation of the real part
 
-`sim_core.characterise.analyze_recording` on the rest recording (this is what the future
-`imutwin analyze` and the HTTP endpoint return). Against the dataset README:
+`sim_core.characterise.analyze_recording` on the rest recording (what `imutwin analyze` and
+`POST /v1/recordings/analyze` return). Against the dataset README:
 
 {characterisation}
 
@@ -414,12 +414,13 @@ Reading the tables:
 
 - **Playback** reproduces the recording's samples exactly, up to a constant (the recorded
   noise, its mean removed, is added to the ideal signal at the output rate and rounded
-  again), starting at a seeded offset ({offset_s:.1f} s for seed {seed}) and wrapping around.
-  The wrap joins the record's end to its start, and a drifting record steps there: gyro z
-  ends {wrap_z:+.4f} deg/s from where it began (mean of the last vs the first 30 s), which
-  lifts its playback ADEV at 10-30 s by up to {wrap_dev:.0f} %. So playback is faithful only
-  at taus well below the record length, for simulations no longer than the record, and only at
-  the recorded DLPF setting and rate. It is the paper's method.
+  again), starting at a seeded offset ({offset_s:.1f} s for seed {seed}). A run no longer than
+  the record starts where it needs no wrap (here it replays the whole record, hence 0 %); a
+  longer run wraps, and the wrap joins the record's end to its start: a drifting record steps
+  there (gyro z ends {wrap_z:+.4f} deg/s from where it began, mean of the last vs the first
+  30 s), which distorts the long-tau ADEV of such runs. So playback is faithful at taus well
+  below the record length, for simulations no longer than the record, and only at the recorded
+  DLPF setting and rate. It is the paper's method.
 - **Calibrated** synthetic noise matches within 20 % at every tau of 0.1-30 s on every axis
   in the mean of {n_mean} runs: `tests/test_validation.py` asserts it. A *single* run does not
   always: a 449 s record's own ADEV scatters by 10 % at 10 s and 20 % at 28 s, so two
@@ -501,10 +502,8 @@ def main() -> None:
                   "has no slow terms, so its long taus fall away")
     rec_g = data["recording"]["gyro"]
     wrap = (rec_g[-3000:].mean(axis=0) - rec_g[:3000].mean(axis=0)) / DEG
-    band_pb = overlapping_adev(data["playback"]["gyro"], FS_HZ, taus_s=taus).adev
-    sel = taus >= 10.0
-    wrap_dev = 100 * float(np.max(band_pb[sel, 2] / rec_band["gyro"][sel, 2] - 1.0))
-    offset_s = packaged_recording().start_offset(SEED, 950) / FS_HZ  # simulation._STREAM_PLAYBACK
+    n_playback = len(data["playback"]["gyro"])
+    offset_s = packaged_recording().start_offset(SEED, 950, n_playback) / FS_HZ  # _STREAM_PLAYBACK
     f_hz, psd = welch(rec_g - rec_g.mean(axis=0), fs=FS_HZ, nperseg=8192, axis=0)
     ratio = psd[(f_hz > 0.005) & (f_hz < 0.05)].mean(axis=0) / psd[(f_hz > 1.0) & (f_hz < 50.0)].mean(axis=0)
     att = poses["accel_calibration"]["full_unclaimed"]
@@ -531,7 +530,7 @@ def main() -> None:
         preset=preset_table(), seed=SEED, n_mean=len(MEAN_SEEDS),
         tables=tables(data, means, rest), ds_summary=ds_summary,
         poses=poses_section(poses, raw.data[:, :3].mean(axis=0) / 16384.0, rest["gyro"]["bias_dps"]),
-        offset_s=offset_s, wrap_z=float(wrap[2]), wrap_dev=wrap_dev,
+        offset_s=offset_s, wrap_z=float(wrap[2]),
         psd_x=float(ratio[0]), psd_y=float(ratio[1]), psd_z=float(ratio[2]),
         mis_attempt=mis_attempt, mis_cond=att["condition"], mis_comment=mis_comment,
         bias_diff=bias_diff, dip_sigma=dip_sigma, dip_edf=float(gx.edf[i11]),
