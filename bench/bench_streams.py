@@ -21,8 +21,9 @@ Lateness is measured by the client: arrival time minus the frame's deadline, ``t
 its own view (each stream's ``end`` message: send time against the deadline). Streams start
 one after another (the server generates each one's first block before answering), so each
 run lasts until every client has started plus a full window, and the figures count only
-frames that arrived while every stream was open ("all open"). Lost samples: expected minus
-received (gaps included).
+frames that arrived while every stream was open ("all open"). Lost samples: expected minus received
+(gaps, and what had not arrived when the run ended, ``RUN_SLACK_S`` after the streams
+should have).
 
 Targets (the WebSocket issue): 500 concurrent 1 kHz streams, frames of at most 50 ms, p99
 lateness <= 50 ms and no lost samples; one 8 kHz stream, p99 <= 10 ms. permessage-deflate
@@ -59,7 +60,7 @@ SCENARIO_1K: dict[str, Any] = {
     "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 10.0}},
 }
 SCENARIO_8K: dict[str, Any] = {"version": 1, "duration_s": 8.0, "seed": 0}  # power-on: 8 kHz
-CLIENT_TIMEOUT_S = 120.0
+RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as missing
 
 
 # --------------------------------------------------------------------------- the servers
@@ -265,6 +266,9 @@ async def one_client(url: str, scenario: dict[str, Any], options: dict[str, Any]
     except Exception as exc:  # a broken run is a figure too
         res.error = f"{type(exc).__name__}: {exc}"
         res.t_end = time.monotonic()
+    finally:
+        if math.isnan(res.t_end):  # cancelled at the end of the run
+            res.t_end = time.monotonic()
 
 
 @dataclass
@@ -311,9 +315,12 @@ def run(impl: str, label: str, clients: int, scenario: dict[str, Any], options: 
                 tasks.append(asyncio.create_task(one_client(url, doc, options, deflate, r)))
                 if i % 50 == 49:
                     await asyncio.sleep(0.05)  # connect in a quick ramp, not one SYN burst
-            await asyncio.wait_for(asyncio.gather(*tasks), CLIENT_TIMEOUT_S + scenario["duration_s"])
+            await asyncio.wait_for(asyncio.gather(*tasks), RUN_SLACK_S + scenario["duration_s"])
 
-        asyncio.run(main())
+        try:
+            asyncio.run(main())
+        except TimeoutError:  # a design that cannot keep up: what arrived by then counts
+            pass
         wall = time.monotonic() - t_wall0
         server_cpu = (srv.cpu_s() - cpu0) / wall
         client_cpu = (time.process_time() - t_cpu0) / wall

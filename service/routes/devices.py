@@ -51,7 +51,7 @@ from service.ws.devices import (
     DeviceSession,
     device_config,
 )
-from service.ws.messages import _nest, parse_open
+from service.ws.messages import nest_problem, parse_open
 from sim_core import MODEL_VERSION
 from sim_core.chip.mpu6050_device import REGISTER_FILE_BYTES
 
@@ -105,7 +105,7 @@ def _build(
     try:
         conv = convert(scenario)
     except ProblemError as exc:
-        raise CloseRequest.from_problem(_nest(exc, "/scenario")) from None
+        raise CloseRequest.from_problem(nest_problem(exc, "/scenario")) from None
     limit = settings.max_device_session_s
     if options.time_limit_s is not None:
         if options.time_limit_s > limit:

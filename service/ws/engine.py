@@ -52,14 +52,14 @@ from service.metrics import Metrics
 from service.problems import ProblemError, ScenarioError, scenario_problem
 from service.ws.common import POLICY, CloseRequest
 from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
-from service.ws.messages import StreamOptions, _nest
+from service.ws.messages import StreamOptions, nest_problem
 from sim_core.simulation import Simulation
 
 log = logging.getLogger("imutwin.streams")
 
 MIN_LEAD_S = 2.0
 MAX_LEAD_S = 120.0
-WORK_BUDGET_S = 0.02  # block generation per pump round beyond what a frame needs now
+WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 25 ms at 1 kHz)
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -624,7 +624,7 @@ class StreamEngine:
                 out.append((s, kind, frames, None))
             except (ScenarioError, ValueError) as exc:  # the core refused the scenario at its first block
                 err = exc if isinstance(exc, ScenarioError) else ScenarioError("", str(exc))
-                problem = _nest(scenario_problem(err), "/scenario")
+                problem = nest_problem(scenario_problem(err), "/scenario")
                 out.append((s, kind, [], CloseRequest.from_problem(problem)))
             except Exception as exc:
                 log.exception("stream %s: generation failed", s.plan.stream_id)

@@ -87,7 +87,7 @@ class DeviceOptions(Strict):
         return v
 
 
-def _nest(problem: ProblemError, prefix: str, kind: str | None = None) -> ProblemError:
+def nest_problem(problem: ProblemError, prefix: str, kind: str | None = None) -> ProblemError:
     """The same problem with every pointer under ``prefix`` (a member of the message)."""
     errors = [dataclasses.replace(e, pointer=prefix + (e.pointer or "")) for e in problem.errors]
     if errors:
@@ -120,7 +120,7 @@ def scenario_from(doc: dict[str, Any], default: dict[str, Any] | None = None) ->
     try:
         return parse_scenario(json.dumps(raw, allow_nan=True))
     except ProblemError as exc:
-        raise CloseRequest.from_problem(_nest(exc, "/scenario")) from None
+        raise CloseRequest.from_problem(nest_problem(exc, "/scenario")) from None
 
 
 def model_from(model: type[Strict], raw: Any, prefix: str) -> Any:
@@ -130,7 +130,7 @@ def model_from(model: type[Strict], raw: Any, prefix: str) -> Any:
     try:
         return model.model_validate_json(json.dumps(raw, allow_nan=True))
     except ValidationError as exc:
-        problem = _nest(validation_problem(exc, raw), prefix, "invalid-options")
+        problem = nest_problem(validation_problem(exc, raw), prefix, "invalid-options")
         raise CloseRequest.from_problem(problem) from None
 
 

@@ -51,7 +51,7 @@ from service.ws.messages import (
     MIN_FRAME_INTERVAL_S,
     MIN_QUEUE_FRAMES,
     StreamOptions,
-    _nest,
+    nest_problem,
     parse_start,
 )
 from sim_core import MODEL_VERSION
@@ -87,7 +87,7 @@ def prepare(
     try:
         conv = convert(scenario)
     except ProblemError as exc:
-        raise CloseRequest.from_problem(_nest(exc, "/scenario")) from None
+        raise CloseRequest.from_problem(nest_problem(exc, "/scenario")) from None
     rate = float(conv.config.output_rate_hz)
     f = options.samples_per_frame
     speed = options.speed if options.pace == "realtime" else 1.0
@@ -115,7 +115,7 @@ def prepare(
     try:
         sim = start_simulation(conv)
     except ScenarioError as exc:
-        raise CloseRequest.from_problem(_nest(scenario_problem(exc), "/scenario")) from None
+        raise CloseRequest.from_problem(nest_problem(scenario_problem(exc), "/scenario")) from None
     source = FrameSource(sim, columns, options.format, f, metrics.samples.inc)
     plan = StreamPlan(stream_id=uuid.uuid4().hex, converted=conv, options=options, columns=columns,
                       n_samples=sim.n_samples, rate_hz=rate, n_frames=source.n_frames, queue_frames=queue,
