@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from fastapi import WebSocket  # a module-level name: FastAPI resolves the handler's annotation here
+from fastapi import WebSocket, WebSocketDisconnect  # module level: FastAPI resolves the annotation here
 
 SCENARIO_1K: dict[str, Any] = {
     # a typical driver setting: DLPF_CFG 3 (44 Hz), SMPLRT_DIV 0 -> 1 kHz
@@ -88,6 +88,13 @@ def baseline_app() -> Any:
         cols = wire_columns(conv.output, o.format, o.binary_float)
         rate, f = conv.config.output_rate_hz, o.samples_per_frame
         speed = o.speed if o.pace == "realtime" else math.inf
+        try:
+            await _baseline_stream(websocket, o, sim, cols, rate, f, speed)
+        except WebSocketDisconnect:  # the run ended: the client went
+            pass
+
+    async def _baseline_stream(websocket: WebSocket, o: Any, sim: Any, cols: Any, rate: float, f: int,
+                               speed: float) -> None:
         await websocket.send_text(orjson.dumps({
             "type": "start", "output_rate_hz": rate, "n_samples": sim.n_samples, "samples_per_frame": f,
             "speed": o.speed, "columns": [c.describe() for c in cols]}).decode())

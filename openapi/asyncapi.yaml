@@ -29,7 +29,7 @@ info:
     | close code | when |
     |---:|---|
     | 1000 | normal end: after `end` (a stream finished or was stopped; a device session reached its time limit) |
-    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close` |
+    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close`, a stream paused for more than 600 s |
     | 1009 | a message over the size limit |
     | 1011 | an internal error (logged by the server) |
     | 1012 | the server is restarting (sent by uvicorn at shutdown) |
@@ -269,7 +269,7 @@ components:
     Pause:
       name: pause
       title: Pause (client)
-      summary: Stop sending data frames; heartbeats go on. Answered by `paused`.
+      summary: Stop sending data frames; heartbeats go on (for at most 600 s, then close 1008). Answered by `paused`.
       payload:
         $ref: "#/components/schemas/Control"
     Resume:

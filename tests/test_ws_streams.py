@@ -338,6 +338,22 @@ def test_pause_resume_stop_and_heartbeats(srv):
     assert st["n_samples"] == 30_000 > end["samples_sent"]
 
 
+def test_a_stream_paused_too_long_is_closed(srv, monkeypatch):
+    from service.ws import engine
+
+    monkeypatch.setattr(engine, "MAX_PAUSE_S", 0.3)  # the server runs in this process
+    with open_ws(srv) as ws:
+        start(ws, {**SMALL_REALTIME, "duration_s": 30.0}, samples_per_frame=100, heartbeat_s=0.1)
+        ws.send(json.dumps({"type": "pause"}))
+        got, code, reason = closed(ws)
+    assert code == 1008 and reason == "paused for more than 0.3 s"
+    assert got[-1]["type"] == "error" and got[-1]["problem"]["type"].endswith(":paused-too-long")
+    assert srv.wait_gauge("imutwin_active_streams", 0) == 0
+
+
+SMALL_REALTIME = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}
+
+
 # ------------------------------------------------------------------------- slow readers
 
 def _slow_client(srv: LiveServer) -> ClientConnection:

@@ -64,6 +64,7 @@ PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
 MIN_LAG_S = 0.1  # a real-time stream may fall at least this far behind before its policy applies
+MAX_PAUSE_S = 600.0  # a stream paused longer than this is closed (1008)
 HIST_BATCH = 16  # frames' lateness counted locally before it goes to the shared histogram
 
 
@@ -368,7 +369,11 @@ class Stream:
         while not self.stop_requested:
             now = self._loop.time()
             if self.paused:
-                await self._sleep_until(now + hb)
+                held = now - self._paused_at
+                if held > MAX_PAUSE_S:  # a paused stream holds a slot: not for ever
+                    why = f"paused for more than {MAX_PAUSE_S:g} s"
+                    raise CloseRequest(POLICY, why, ProblemError(400, "paused-too-long", why))
+                await self._sleep_until(now + min(hb, MAX_PAUSE_S - held + 0.001))
             else:
                 due = self.deadline(frame) if self.plan.realtime else now
                 if now >= due:
