@@ -56,8 +56,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         return _settings_error(exc)
     for attr, value in flags.items():  # the factory (uvicorn --factory) reads the environment
         os.environ[_ENV_FLAGS[attr]] = str(value)
+    import gc
+
+    import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
+    from service.ws.server import uvicorn_ws_options
+
+    # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
+    # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
+    gc.freeze()
+    # the WebSocket options (deflate only on request, max_message_bytes) come from the settings
     uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                log_level=settings.log_level, proxy_headers=False, server_header=False)
+                log_level=settings.log_level, proxy_headers=False, server_header=False,
+                **uvicorn_ws_options(settings))
     return 0
 
 

@@ -49,7 +49,7 @@ class SlotLimiter:
     def acquire(self) -> None:
         with self._lock:
             if self._held >= self.limit:
-                raise ProblemError(429, "too-many-streams",
+                raise ProblemError(429, f"too-many-{self.what}",
                                    f"{self._held} {self.what} are open; this server allows {self.limit}",
                                    headers={"Retry-After": "1"})
             self._held += 1
