@@ -26,17 +26,16 @@ from service.problems import FieldError, ProblemError
 from service.settings import Settings
 from service.state import get_state
 from service.ws.common import (
-    INTERNAL,
     NORMAL,
     CloseRequest,
     Gone,
     Sender,
-    close_with,
     first_message,
     origin_problem,
     parse_object,
     receive,
     refuse,
+    run_session,
     watchdog,
 )
 from service.ws.devices import (
@@ -87,15 +86,7 @@ async def device_socket(websocket: WebSocket, chip: str) -> None:
 
 
 async def serve_device(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics) -> None:
-    try:
-        await _serve(websocket, chip, settings, metrics)
-    except Gone:
-        pass
-    except CloseRequest as req:
-        await close_with(websocket, req)
-    except Exception:
-        log.exception("device session failed")
-        await close_with(websocket, CloseRequest(INTERNAL, "internal error; it has been logged"))
+    await run_session(websocket, _serve(websocket, chip, settings, metrics), log, "device session")
 
 
 def _build(

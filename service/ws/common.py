@@ -12,7 +12,8 @@ API, pointers into the message) and a close with a named code and the detail as 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
+import logging
+from collections.abc import Awaitable, Callable
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -107,6 +108,20 @@ async def close_with(websocket: WebSocket, req: CloseRequest) -> None:
         await websocket.close(req.code, close_reason(req.reason))
     except (OSError, RuntimeError, WebSocketDisconnect):  # pragma: no cover - the peer went meanwhile
         pass
+
+
+async def run_session(websocket: WebSocket, session: Awaitable[None], log: logging.Logger, what: str) -> None:
+    """Run an accepted socket's session: a client that left is normal, a CloseRequest closes
+    with its code and problem, anything else is logged and closes with 1011."""
+    try:
+        await session
+    except Gone:
+        pass
+    except CloseRequest as req:
+        await close_with(websocket, req)
+    except Exception:
+        log.exception("%s failed", what)
+        await close_with(websocket, CloseRequest(INTERNAL, "internal error; it has been logged"))
 
 
 def _size(message: str | bytes) -> int:

@@ -29,16 +29,15 @@ from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from service.settings import Settings
 from service.ws.common import (
     CONTROL_MESSAGE_BYTES,
-    INTERNAL,
     NORMAL,
     STALL_TIMEOUT_S,
     CloseRequest,
     Gone,
     Sender,
-    close_with,
     first_message,
     parse_object,
     receive,
+    run_session,
     watchdog,
 )
 from service.ws.engine import FrameSource, Stream, StreamEngine, StreamPlan
@@ -168,15 +167,7 @@ async def serve_stream(
     websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine
 ) -> None:
     """Everything after ``accept`` (the caller holds the stream slot)."""
-    try:
-        await _serve(websocket, settings, metrics, engine)
-    except Gone:
-        pass
-    except CloseRequest as req:
-        await close_with(websocket, req)
-    except Exception:
-        log.exception("stream failed")
-        await close_with(websocket, CloseRequest(INTERNAL, "internal error; it has been logged"))
+    await run_session(websocket, _serve(websocket, settings, metrics, engine), log, "stream")
 
 
 async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine) -> None:
