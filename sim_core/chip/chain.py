@@ -255,8 +255,16 @@ class Mpu6050FastChain(DirectSampling):
     clock_error_ppm: float = 0.0
     spec: ChipSpec = MPU6050
 
+    _full: Mpu6050Chain = field(init=False, repr=False, compare=False)
+    _bandwidths: tuple[float, float] = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
-        Mpu6050Chain(settings=self.settings, clock_error_ppm=self.clock_error_ppm, spec=self.spec)
+        # the full chain it stands for (validates the settings), and its noise bandwidths, once:
+        # digitise runs per block and the bandwidths need a Lyapunov solve
+        full = Mpu6050Chain(settings=self.settings, clock_error_ppm=self.clock_error_ppm, spec=self.spec)
+        object.__setattr__(self, "_full", full)
+        object.__setattr__(self, "_bandwidths", (dlpf.noise_bandwidth_hz(full.gyro_filter),
+                                                 dlpf.noise_bandwidth_hz(full.accel_filter)))
         rho = decimated_noise_correlation(self.settings)
         if max(abs(r) for r in rho) > FAST_PATH_MAX_CORRELATION:
             raise ValueError(
@@ -266,17 +274,12 @@ class Mpu6050FastChain(DirectSampling):
             )
 
     @property
-    def _full(self) -> Mpu6050Chain:
-        return Mpu6050Chain(settings=self.settings, clock_error_ppm=self.clock_error_ppm, spec=self.spec)
-
-    @property
     def gyro_rate_hz(self) -> float:
         return self.settings.output_rate_hz
 
     @property
     def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
-        full = self._full
-        return (dlpf.noise_bandwidth_hz(full.gyro_filter), dlpf.noise_bandwidth_hz(full.accel_filter))
+        return self._bandwidths
 
     def digitise(
         self,
