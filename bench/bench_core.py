@@ -1,34 +1,63 @@
-"""Throughput of the numerical core, printed next to this machine's floor (not a test).
+"""Throughput of the numerical core, every figure measured in this run (not a test).
 
-Floor: drawing 6 standard normals per sample with numpy alone (the white noise of six axes
-is the least any simulator with noise must do). Target (sim_core issue): the full error model
-at 1 kHz for 600 s at no less than a third of the floor. Chip chain figures (digital-chip
-issue): MPU-6050 full chain at DLPF_CFG 0 and 3, 100 Hz and 1 kHz output.
+Cases, all with one workload (rotation in three planes, the full deterministic error model,
+white + flicker (bias instability) + random-walk noise, a warming die):
 
-Run: ``make bench`` (or ``python bench/bench_core.py [--quick]``). Figures are measured in
-one run, so compare the ratios; absolute numbers move with the machine's load.
+* floor: numpy drawing 6 standard normals per sample (the white noise of six axes, the least
+  any simulator with noise must do);
+* paper model, naive numpy: :func:`paper_model_numpy`, the same physics written the plain
+  way (rotation matrices, Kholopov's error model, white noise, flicker as a sum of
+  Gauss-Markov terms filtered at the full rate, a random walk by cumsum);
+* imutwin, ideal sampling at 1 kHz (``sim_core.simulation.run``);
+* ``imutwin simulate`` to NPY, end to end, in a subprocess (start-up, scenario parsing, the
+  simulation, encoding and writing the file);
+* the MPU-6050 chain at DLPF_CFG 0 (gyro 8 kHz inside) -> 1 kHz and -> 100 Hz output.
+
+Timing: ``--rounds`` interleaved rounds (each round measures every case once, in the same
+order); each case's ratio to the floor is computed per round, and the median (min-max) over
+rounds is printed, so a busy neighbour slows the floor and the case alike. Rates are output
+samples per second. Peer simulators (gnss-ins-sim, imusim, imu-error-model) are measured by
+the optional ``bench/bench_peers.py`` with this workload; this script prints their figures
+only as QUOTED, with the date and machine they were measured on.
+
+Run: ``make bench`` (or ``python bench/bench_core.py [--quick] [--rounds N]``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import platform
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings, decimated_noise_correlation
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
 from sim_core.errors import AccelErrors, GyroErrors
 from sim_core.motion import EulerProfileLaw, Motion
-from sim_core.noise import AccelNoise, GyroNoise
+from sim_core.noise import AccelNoise, GyroNoise, flicker_terms
 from sim_core.profiles import Profile, Sinusoid
 from sim_core.simulation import IdealSampling, ImuModel, Sampler, SimulationConfig, run
 from sim_core.temperature import WarmupTemperature
 
 DEG = math.pi / 180.0
+G0 = 9.80665
+REPO = Path(__file__).resolve().parent.parent
 
+# the workload: every term of the model on
+GYRO_DENSITY = 0.005 * DEG  # rad/s/rtHz (MPU-6050 datasheet)
+ACCEL_DENSITY = 400e-6 * G0  # m/s^2/rtHz
+GYRO_BI, ACCEL_BI = 5 * DEG / 3600, 5e-4  # rad/s, m/s^2
+RRW = 1e-5  # rad/s/rts and m/s^2/rts
 FULL_IMU = ImuModel(
     name="bench-full",
     gyro=GyroErrors(bias_rad_s=(0.01, -0.02, 0.005), bias_tempco_rad_s_per_degc=(1e-4, -1e-4, 5e-5),
@@ -36,78 +65,209 @@ FULL_IMU = ImuModel(
                     scale_error=(0.01, -0.01, 0.005)),
     accel=AccelErrors(bias_m_s2=(0.1, -0.2, 0.3), bias_tempco_m_s2_per_degc=(1e-3, 1e-3, 2e-3),
                       misalignment_rad=(0.002, -0.001, 0.003), scale_error=(0.01, 0.0, -0.01)),
-    gyro_noise=GyroNoise(density_rad_s_rthz=(0.005 * DEG,) * 3, bias_instability_rad_s=(5 * DEG / 3600,) * 3,
-                         rrw_rad_s_rts=(1e-5,) * 3),
-    accel_noise=AccelNoise(density_m_s2_rthz=(400e-6 * 9.80665,) * 3, bias_instability_m_s2=(5e-4,) * 3,
-                           rrw_m_s2_rts=(1e-5,) * 3),
+    gyro_noise=GyroNoise(density_rad_s_rthz=(GYRO_DENSITY,) * 3, bias_instability_rad_s=(GYRO_BI,) * 3,
+                         rrw_rad_s_rts=(RRW,) * 3),
+    accel_noise=AccelNoise(density_m_s2_rthz=(ACCEL_DENSITY,) * 3, bias_instability_m_s2=(ACCEL_BI,) * 3,
+                           rrw_m_s2_rts=(RRW,) * 3),
 )
+# (amplitude rad, frequency Hz) of heading, pitch, roll
+ANGLES = ((1.0, 0.1), (0.3, 0.3), (0.5, 0.2))
+MOTION = Motion(attitude=EulerProfileLaw(**{
+    axis: Profile(segments=(Sinusoid(amplitude=a, frequency_hz=f, duration_s=math.inf),))
+    for axis, (a, f) in zip(("heading", "pitch", "roll"), ANGLES, strict=True)}))
+TEMPERATURE = WarmupTemperature(ambient_degc=25.0, rise_degc=10.0, tau_s=300.0)
 
-MOTION = Motion(attitude=EulerProfileLaw(
-    heading=Profile(segments=(Sinusoid(amplitude=1.0, frequency_hz=0.1, duration_s=math.inf),)),
-    pitch=Profile(segments=(Sinusoid(amplitude=0.3, frequency_hz=0.3, duration_s=math.inf),)),
-    roll=Profile(segments=(Sinusoid(amplitude=0.5, frequency_hz=0.2, duration_s=math.inf),)),
-))
+# Peer figures not measured by this script (bench/bench_peers.py measures them): the issue's
+# table (issue 11, 2026-12-16, this 2-core shared machine, 3 interleaved rounds), as the
+# ratio of each peer's rate to the floor measured beside it, derived from "imutwin ideal
+# 1 kHz = 0.090 x floor = 60 x gnss-ins-sim = 134 x imusim = 374 x imu-error-model".
+QUOTED_PEERS = (("gnss-ins-sim", 0.090 / 60), ("x-io imusim", 0.090 / 134),
+                ("imu-error-model", 0.090 / 374))
+QUOTED_WHERE = "issue 11, measured 2026-12-16 on this 2-core shared machine"
 
 
-def best_of(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+def config(sampling: Sampler, duration_s: float) -> SimulationConfig:
+    return SimulationConfig(duration_s=duration_s, sampling=sampling, imu=FULL_IMU, motion=MOTION,
+                            temperature=TEMPERATURE)
 
 
-def floor_rate(n: int, repeat: int) -> float:
+# ---------------------------------------------------------------------------- the reference
+
+def paper_model_numpy(n: int, fs_hz: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The workload written the plain numpy way: measured (gyro, accel), each (n, 3).
+
+    Rotation (Kholopov's kinematics from Euler angles), the deterministic error model
+    (non-orthogonality, scale, bias and its tempco; misalignment for the accel), white noise,
+    flicker as the sum of Gauss-Markov terms (each filtered at the full rate) and a random walk.
+    The reference the core must beat; not used by imutwin.
+    """
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs_hz
+    e = np.stack([a * np.sin(2 * np.pi * f * t) for a, f in ANGLES], axis=1)
+    de = np.stack([a * 2 * np.pi * f * np.cos(2 * np.pi * f * t) for a, f in ANGLES], axis=1)
+    th, ps = e[:, 1], e[:, 2]
+    fd, td, pd = de[:, 0], de[:, 1], de[:, 2]
+    w = np.stack([td * np.cos(ps) - fd * np.cos(th) * np.sin(ps), pd + fd * np.sin(th),
+                  td * np.sin(ps) + fd * np.cos(th) * np.cos(ps)], axis=1)
+    f_b = G0 * np.stack([-np.cos(th) * np.sin(ps), np.sin(th), np.cos(ps) * np.cos(th)], axis=1)
+    temp = TEMPERATURE.at(t)
+    dtemp = (temp - temp[0])[:, None]
+    out = []
+    g, a = FULL_IMU.gyro, FULL_IMU.accel
+    terms = ((w, g.n_matrix(), g.scale_error, g.bias_rad_s, g.bias_tempco_rad_s_per_degc, GYRO_DENSITY,
+              GYRO_BI),
+             (f_b, a.t_inverse(), a.scale_error, a.bias_m_s2, a.bias_tempco_m_s2_per_degc, ACCEL_DENSITY,
+              ACCEL_BI))
+    for x_true, m, scale, bias, tempco, density, bi in terms:
+        x = (x_true @ m.T) * (1.0 + np.asarray(scale)) + np.asarray(bias) + np.asarray(tempco) * dtemp
+        x += density / math.sqrt(2) * math.sqrt(fs_hz) * rng.standard_normal((n, 3))
+        tcs, var1 = flicker_terms(1.0, 1000.0)
+        sig = 0.664 * bi * math.sqrt(var1)
+        for tc in tcs:
+            phi = math.exp(-1.0 / (fs_hz * tc))
+            x += lfilter([sig * math.sqrt(1 - phi * phi)], [1.0, -phi], rng.standard_normal((n, 3)), axis=0)
+        x += np.cumsum(RRW / math.sqrt(fs_hz) * rng.standard_normal((n, 3)), axis=0)
+        out.append(x)
+    return out[0], out[1]
+
+
+# ---------------------------------------------------------------------------- the CLI case
+
+def cli_scenario(duration_s: float) -> dict[str, object]:
+    """The workload as a scenario document (ideal sampling at 1 kHz, SI output)."""
+    def angle(a: float, f: float) -> dict[str, object]:
+        return {"segments": [{"type": "sinusoid", "amplitude_deg": a / DEG, "frequency_hz": f,
+                              "duration_s": duration_s}]}
+    h, p, r = (angle(a, f) for a, f in ANGLES)
+    g, ac = FULL_IMU.gyro, FULL_IMU.accel
+    return {
+        "version": 1, "duration_s": duration_s, "seed": 1,
+        "sensor": {
+            "preset": "mpu6050", "sampling": "ideal", "ideal_rate_hz": 1000.0,
+            "gyro": {"bias_dps": [x / DEG for x in g.bias_rad_s],
+                     "bias_tempco_dps_per_degc": [x / DEG for x in g.bias_tempco_rad_s_per_degc],
+                     "scale_error_pct": [x * 100 for x in g.scale_error],
+                     "nonorthogonality_deg": [x / DEG for x in g.nonorthogonality_rad],
+                     "bias_instability_deg_h": [GYRO_BI / DEG * 3600] * 3,
+                     "rrw_deg_h_rth": [RRW / DEG * 3600 * 60] * 3},
+            "accel": {"bias_mg": [x / G0 * 1e3 for x in ac.bias_m_s2],
+                      "bias_tempco_mg_per_degc": [x / G0 * 1e3 for x in ac.bias_tempco_m_s2_per_degc],
+                      "scale_error_pct": [x * 100 for x in ac.scale_error],
+                      "misalignment_deg": [x / DEG for x in ac.misalignment_rad],
+                      "bias_instability_ug": [ACCEL_BI / G0 * 1e6] * 3,
+                      "rrw_ug_rts": [RRW / G0 * 1e6] * 3},
+        },
+        "motion": {"attitude": {"type": "euler_profile", "heading": h, "pitch": p, "roll": r}},
+        "temperature": {"type": "warmup", "ambient_degc": 25.0, "rise_degc": 10.0, "tau_s": 300.0},
+    }
+
+
+def cli_case(duration_s: float, workdir: Path) -> Callable[[], int]:
+    scen = workdir / "bench-scenario.json"
+    scen.write_text(json.dumps(cli_scenario(duration_s)))
+    out = workdir / "bench-out.npy"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+    def go() -> int:
+        subprocess.run([sys.executable, "-m", "service.cli", "simulate", str(scen), "-o", str(out), "-q",
+                        "--no-progress"], check=True, env=env, cwd=REPO)
+        return int(np.load(out, mmap_mode="r").shape[0])
+    return go
+
+
+# ---------------------------------------------------------------------------- timing
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    fn: Callable[[], int]  # runs once, returns the output samples it made
+
+
+def timed(fn: Callable[[], int]) -> float:
+    """Output samples per second of one call."""
+    t0 = time.perf_counter()
+    n = fn()
+    return n / (time.perf_counter() - t0)
+
+
+def measure(cases: list[Case], rounds: int) -> dict[str, list[float]]:
+    """Rates of every case in ``rounds`` interleaved rounds."""
+    rates: dict[str, list[float]] = {c.name: [] for c in cases}
+    for _ in range(rounds):
+        for c in cases:
+            rates[c.name].append(timed(c.fn))
+    return rates
+
+
+def ratio_text(num: list[float], den: list[float]) -> str:
+    """Median of per-round ratios, with their range."""
+    r = [a / b for a, b in zip(num, den, strict=True)]
+    return f"{statistics.median(r):8.4f} ({min(r):.4f}-{max(r):.4f})"
+
+
+def machine() -> str:
+    return f"{platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}"
+
+
+def core_cases(duration_s: float, workdir: Path) -> list[Case]:
+    """The measured cases, the floor first and the paper model second."""
+    n_floor = int(duration_s * 1000)
     rng = np.random.default_rng(0)
-    return n / best_of(lambda: rng.standard_normal((n, 6)), repeat)
 
+    def floor() -> int:
+        rng.standard_normal((n_floor, 6))
+        return n_floor
 
-def sim_rate(sampling: Sampler, duration_s: float, repeat: int) -> tuple[float, int]:
-    cfg = SimulationConfig(duration_s=duration_s, sampling=sampling, imu=FULL_IMU, motion=MOTION,
-                           temperature=WarmupTemperature(ambient_degc=25.0, rise_degc=10.0, tau_s=300.0))
-    n = cfg.n_samples
-    return n / best_of(lambda: run(cfg, seed=1), repeat), n
+    def paper() -> int:
+        paper_model_numpy(n_floor, 1000.0, 1)
+        return n_floor
+
+    def sim(sampling: Sampler, dur: float) -> Callable[[], int]:
+        cfg = config(sampling, dur)
+        return lambda: run(cfg, seed=1).n
+
+    chain_1k = Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=7))
+    chain_100 = Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=79))
+    cases = [
+        Case("floor: numpy, 6 normals per sample", floor),
+        Case("paper model, plain numpy, 1 kHz", paper),
+        Case("imutwin core, ideal sampling, 1 kHz", sim(IdealSampling(fs_hz=1000.0), duration_s)),
+        Case("imutwin simulate -> NPY, end to end", cli_case(duration_s, workdir)),
+        Case("MPU-6050 chain, DLPF_CFG 0 -> 1 kHz", sim(chain_1k, duration_s / 4)),
+        Case("MPU-6050 chain, DLPF_CFG 0 -> 100 Hz", sim(chain_100, duration_s)),
+    ]
+    return cases
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="60 s instead of 600 s of motion")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="60 s of motion instead of 600 s")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
     args = ap.parse_args(argv)
     duration = 60.0 if args.quick else 600.0
-    repeat = 3
-    n = int(duration * 1000)
-    floor = floor_rate(n, repeat)
-    print(f"machine floor: numpy standard_normal, 6 per sample: {floor / 1e6:8.2f} M samples/s")
-    full, _ = sim_rate(IdealSampling(fs_hz=1000.0), duration, repeat)
-    ratio = full / floor
-    verdict = "meets" if ratio >= 1 / 3 else "BELOW"
-    print(f"full error model, 1 kHz, {duration:.0f} s, ideal sampling: {full / 1e6:8.2f} M samples/s "
-          f"= {ratio:.2f} x floor (target >= 0.33: {verdict}); "
-          f"reference: gnss-ins-sim ~0.01 M/s, imusim ~0.004 M/s -> {full / 1e4:.0f}x gnss-ins-sim")
-    print("MPU-6050 full chain (noise at the internal rate, DLPF, decimation, ADC):")
-    for dlpf_cfg in (0, 3):
-        for out_hz in (100.0, 1000.0):
-            gyro_hz = 8000.0 if dlpf_cfg == 0 else 1000.0
-            div = int(round(gyro_hz / out_hz)) - 1
-            s = Mpu6050Settings(dlpf_cfg=dlpf_cfg, smplrt_div=div)
-            dur = duration if out_hz == 100.0 else duration / 4
-            rate, m = sim_rate(Mpu6050Chain(settings=s), dur, 1 if dlpf_cfg == 0 else repeat)
-            internal = rate * (1 + div)  # internal gyro samples per second of compute
-            print(f"  DLPF_CFG {dlpf_cfg}, SMPLRT_DIV {div:3d} -> {out_hz:6.0f} Hz: "
-                  f"{rate / 1e6:8.3f} M output "
-                  f"samples/s ({internal / 1e6:7.2f} M internal gyro samples/s; "
-                  f"{rate / out_hz:8.0f} x real time), {m} samples")
-    print("fast path (white noise drawn at the output rate with the DLPF's ENBW; where allowed):")
-    for dlpf_cfg, div in ((0, 79), (1, 9)):
-        s = Mpu6050Settings(dlpf_cfg=dlpf_cfg, smplrt_div=div)
-        rho = max(abs(r) for r in decimated_noise_correlation(s))
-        # the same long run for both (a fast-path block is 32 768 output samples = 328 s)
-        full_rate, _ = sim_rate(Mpu6050Chain(settings=s), 600.0, 1)
-        fast_rate, m = sim_rate(Mpu6050FastChain(settings=s), 600.0, repeat)
-        print(f"  DLPF_CFG {dlpf_cfg}, SMPLRT_DIV {div:3d} -> {s.output_rate_hz:6.0f} Hz: full "
-              f"{full_rate / 1e6:8.3f} M/s, fast {fast_rate / 1e6:8.3f} M/s = {fast_rate / full_rate:6.1f}x "
-              f"(output-noise correlation {rho:.3f} < 0.05), {m} samples")
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = core_cases(duration, Path(tmp))
+        cases[0].fn()  # warm-up: imports, page faults, compiled kernels
+        for c in cases[1:]:
+            c.fn()
+        rates = measure(cases, args.rounds)
+    floor = rates[cases[0].name]
+    paper = rates[cases[1].name]
+    print(f"imutwin core benchmark: {duration:.0f} s of motion (chain -> 1 kHz: {duration / 4:.0f} s), "
+          f"{args.rounds} interleaved rounds, median (min-max) of per-round ratios")
+    print(f"machine: {machine()}; python {platform.python_version()}, numpy {np.__version__}")
+    print(f"{'case':40s} {'M samples/s':>12s} {'/ floor':>24s} {'/ paper model':>24s}")
+    for c in cases:
+        r = rates[c.name]
+        print(f"{c.name:40s} {statistics.median(r) / 1e6:12.4f} {ratio_text(r, floor):>24s} "
+              f"{ratio_text(r, paper):>24s}")
+    ideal = statistics.median([a / b for a, b in zip(rates[cases[2].name], floor, strict=True)])
+    print(f"target: ideal 1 kHz >= 0.33 x floor: {'meets' if ideal >= 1 / 3 else 'BELOW'} ({ideal:.3f})")
+    print(f"\nQUOTED, not measured here ({QUOTED_WHERE}); measure them with bench/bench_peers.py:")
+    for name, x_floor in QUOTED_PEERS:
+        print(f"  {name:20s} ~{x_floor:.5f} x floor")
     return 0
 
 
