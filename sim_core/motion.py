@@ -13,15 +13,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, RotationSpline
 
 from sim_core import rotation as rot
 from sim_core.profiles import Profile, constant_slope_profile
+
+if TYPE_CHECKING:  # scipy is imported where a recorded law is built (start-up time)
+    from scipy.interpolate import CubicSpline
 
 Array = NDArray[np.float64]
 
@@ -223,6 +224,8 @@ class RecordedAttitudeLaw:
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "q_nb", q)
         # scipy is scalar-last.
+        from scipy.spatial.transform import Rotation, RotationSpline
+
         spline = RotationSpline(t, Rotation.from_quat(q[:, [1, 2, 3, 0]]))
         object.__setattr__(self, "_spline", spline)
 
@@ -324,6 +327,8 @@ class RecordedPositionLaw:
         t, p = _check_series(self.times_s, self.p_n_m, "p_n_m", 4)
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "p_n_m", p)
+        from scipy.interpolate import CubicSpline
+
         object.__setattr__(self, "_spline", CubicSpline(t, p, axis=0, bc_type="natural"))
 
     def accel(self, t_s: Array) -> Array:
@@ -342,6 +347,8 @@ class RecordedAccelLaw:
         t, a = _check_series(self.times_s, self.a_n_m_s2, "a_n_m_s2", 2)
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "a_n_m_s2", a)
+        from scipy.interpolate import CubicSpline
+
         object.__setattr__(self, "_spline", CubicSpline(t, a, axis=0, bc_type="natural"))
 
     def accel(self, t_s: Array) -> Array:
