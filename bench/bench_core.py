@@ -11,7 +11,9 @@ white + flicker (bias instability) + random-walk noise, a warming die):
 * imutwin, ideal sampling at 1 kHz (``sim_core.simulation.run``);
 * ``imutwin simulate`` to NPY, end to end, in a subprocess (start-up, scenario parsing, the
   simulation, encoding and writing the file);
-* the MPU-6050 chain at DLPF_CFG 0 (gyro 8 kHz inside) -> 1 kHz and -> 100 Hz output.
+* the MPU-6050 chain at DLPF_CFG 0 (gyro 8 kHz inside) -> 1 kHz and -> 100 Hz output, and
+  its statistically equivalent fast path (noise drawn at the output rate) at 100 Hz (a fast
+  path block is 32 768 output samples, so it runs 4x the duration).
 
 Timing: ``--rounds`` interleaved rounds (each round measures every case once, in the same
 order); each case's ratio to the floor is computed per round, and the median (min-max) over
@@ -41,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings
 from sim_core.errors import AccelErrors, GyroErrors
 from sim_core.motion import EulerProfileLaw, Motion
 from sim_core.noise import AccelNoise, GyroNoise, flicker_terms
@@ -237,6 +239,8 @@ def core_cases(duration_s: float, workdir: Path) -> list[Case]:
         Case("imutwin simulate -> NPY, end to end", cli_case(duration_s, workdir)),
         Case("MPU-6050 chain, DLPF_CFG 0 -> 1 kHz", sim(chain_1k, duration_s / 4)),
         Case("MPU-6050 chain, DLPF_CFG 0 -> 100 Hz", sim(chain_100, duration_s)),
+        Case("MPU-6050 fast path, DLPF_CFG 0 -> 100 Hz", sim(Mpu6050FastChain(settings=chain_100.settings),
+                                                           duration_s * 4)),
     ]
     return cases
 

@@ -97,10 +97,12 @@ def main(argv: list[str] | None = None) -> int:
         c.fn()
     rates = measure(cases, args.rounds)
     floor_r = rates[cases[0].name]
-    print(f"peers: {args.rounds} interleaved rounds, median (min-max) of per-round ratios; machine: {machine()}")
+    print(f"peers: {args.rounds} interleaved rounds, median (min-max) of per-round ratios; "
+          f"machine: {machine()}")
     print(f"{'case':40s} {'M samples/s':>12s} {'/ floor':>24s}")
     for c in cases:
-        print(f"{c.name:40s} {statistics.median(rates[c.name]) / 1e6:12.5f} {ratio_text(rates[c.name], floor_r):>24s}")
+        r = rates[c.name]
+        print(f"{c.name:40s} {statistics.median(r) / 1e6:12.5f} {ratio_text(r, floor_r):>24s}")
     gis_1k, gis_100 = rates[cases[1].name], rates[cases[2].name]
     print(f"imutwin ideal 1 kHz / gnss-ins-sim 1 kHz:        {ratio_text(rates[cases[3].name], gis_1k)}")
     print(f"MPU-6050 chain -> 100 Hz / gnss-ins-sim 100 Hz:  {ratio_text(rates[cases[4].name], gis_100)} "

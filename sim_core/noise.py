@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 from sim_core.errors import ZERO3, Vec3, check_vec
 
@@ -282,17 +281,39 @@ class NoiseGenerator:
             np.zeros(3) if t.walk else t.sigma * rng.standard_normal(3) for t in self._terms
         )
 
+    @property
+    def slow_terms(self) -> tuple[_SlowTerm, ...]:
+        """The slow processes, in the order of the state and of :meth:`draws`."""
+        return self._terms
+
+    @property
+    def slow_decimation(self) -> int:
+        """Samples per slow sample (the slow terms' rate is ``fs_hz / slow_decimation``)."""
+        return self._decim
+
+    def draws(self, block_index: int, n: int, seed: int) -> tuple[Array | None, list[Array]]:
+        """The standard normals of block ``block_index``: white (n, 3) (None without white
+        noise) and one (n / D, 3) array per slow term, each from its own key
+        ``default_rng([stream, block_index, seed])``. The reference :meth:`block` and the
+        compiled path (sim_core.kernels) both start from these."""
+        if n % MAX_DECIMATION:
+            raise ValueError(f"n must be a multiple of {MAX_DECIMATION}, got {n}")
+        white = None
+        if np.any(self.white_sigma):
+            white = np.random.default_rng([self.stream_base + 1, block_index, seed]).standard_normal((n, 3))
+        m = n // self._decim
+        slow = [np.random.default_rng([t.stream, block_index, seed]).standard_normal((m, 3))
+                for t in self._terms]
+        return white, slow
+
     def block(
         self, state: tuple[Array, ...], block_index: int, n: int, seed: int
     ) -> tuple[Array, tuple[Array, ...]]:
         """Noise (n, 3) of block ``block_index`` and the state after it."""
-        if n % MAX_DECIMATION:
-            raise ValueError(f"n must be a multiple of {MAX_DECIMATION}, got {n}")
-        ws = self.white_sigma
-        if np.any(ws):
-            rng = np.random.default_rng([self.stream_base + 1, block_index, seed])
-            out = rng.standard_normal((n, 3))
-            out *= ws
+        white, slow_e = self.draws(block_index, n, seed)
+        if white is not None:
+            out = white
+            out *= self.white_sigma
         else:
             out = np.zeros((n, 3))
         if not self._terms:
@@ -302,15 +323,15 @@ class NoiseGenerator:
         slow = np.zeros((m, 3))
         last_sum = np.zeros(3)
         new_state = []
-        for term, last in zip(self._terms, state, strict=True):
-            rng = np.random.default_rng([term.stream, block_index, seed])
-            e = rng.standard_normal((m, 3))
+        for term, last, e in zip(self._terms, state, slow_e, strict=True):
             if term.walk:
                 e *= term.sigma
                 x = np.cumsum(e, axis=0)
                 x += last
             else:
                 e *= term.sigma * math.sqrt(1.0 - term.phi * term.phi)
+                from scipy.signal import lfilter  # lazily: importing scipy.signal costs ~1 s
+
                 x, _ = lfilter([1.0], [1.0, -term.phi], e, axis=0, zi=(term.phi * last)[None, :])
             slow += x
             last_sum += last

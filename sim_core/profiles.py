@@ -185,6 +185,17 @@ class Profile:
             "end_t": np.array([t]), "end_v": np.array([v]),
         }
 
+    def segment_table(self) -> tuple[Array, NDArray[np.int64], tuple[float, float, float]]:
+        """The segments as arrays, for a compiled evaluator (sim_core.kernels): rows (8, S)
+        start, v0, slope, move_s, amp, omega, phase, offset; the kinds (S,) (0 hold,
+        1 slope, 2 ramp, 3 sinusoid); and (initial, end time, end value)."""
+        tb = self._table
+        names = ("start", "v0", "slope", "move_s", "amp", "omega", "phase", "offset")
+        rows = np.array([tb[k] for k in names], dtype=np.float64).reshape(8, len(self.segments))
+        kind: NDArray[np.int64] = np.asarray(tb["kind"], dtype=np.int64)
+        return rows, kind, (
+            self.initial, float(tb["end_t"][0]), float(tb["end_v"][0]))
+
     @property
     def duration_s(self) -> float:
         """Total duration of the segments (inf if the last one never ends)."""

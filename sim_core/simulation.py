@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,11 +27,15 @@ from sim_core import rotation as rot
 from sim_core.environment import Environment
 from sim_core.errors import AccelErrors, GyroErrors, apply_accel_errors, apply_gyro_errors
 from sim_core.ideal import Mounting, ideal_signals
-from sim_core.motion import Motion
+from sim_core.motion import EulerProfileLaw, Kinematics, Motion
 from sim_core.noise import AccelNoise, GyroNoise, NoiseGenerator, NoiseRecording
+from sim_core.profiles import Profile
 from sim_core.temperature import ConstantTemperature, TemperatureProfile
 
 Array = NDArray[np.float64]
+Engine = Literal["compiled", "numpy"]
+"""``compiled``: the numba kernels of :mod:`sim_core.kernels` (the default);
+``numpy``: the readable reference path the kernels are tested against."""
 
 FINE_BLOCK_TARGET = 32768  # internal samples per generation block, about (fits in cache, amortises calls)
 
@@ -101,11 +105,14 @@ class Sampler(Protocol):
         gyro_add_rad_s: Array | None,
         accel_add_m_s2: Array | None,
         temp_degc: Array,
+        *,
+        compiled: bool = False,
     ) -> tuple[DigitalOut, Any]:
         """Internal-rate analog gyro (Bf, 3) and accel (Bf / accel_ratio, 3) to B outputs.
 
         ``*_add`` (B, 3) are added at the output rate before quantisation (recorded noise);
-        ``temp_degc`` (B,) is the die temperature at the output instants.
+        ``temp_degc`` (B,) is the die temperature at the output instants. ``compiled``: use
+        the compiled kernels (sim_core.kernels) where the sampler has any.
         """
         ...
 
@@ -166,6 +173,8 @@ class IdealSampling(DirectSampling):
         gyro_add_rad_s: Array | None,
         accel_add_m_s2: Array | None,
         temp_degc: Array,
+        *,
+        compiled: bool = False,
     ) -> tuple[DigitalOut, None]:
         g, a = add_output_noise(gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2)
         return DigitalOut(gyro_rad_s=g, accel_m_s2=a), None
@@ -272,9 +281,16 @@ class Simulation:
     same samples as :func:`run`.
     """
 
-    def __init__(self, config: SimulationConfig, *, seed: int, resume: Resume | None = None) -> None:
+    def __init__(self, config: SimulationConfig, *, seed: int, resume: Resume | None = None,
+                 engine: Engine = "compiled", dtype: type[np.floating[Any]] = np.float64) -> None:
+        if engine not in ("compiled", "numpy"):
+            raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
+        if np.dtype(dtype) not in (np.dtype(np.float64), np.dtype(np.float32)):
+            raise ValueError(f"dtype must be float64 or float32, got {dtype!r}")
         self.config = config
         self.seed = check_seed(seed)
+        self.engine: Engine = engine
+        self.dtype = np.dtype(dtype)
         self.model_version = MODEL_VERSION
         s = config.sampling
         self._decim = int(s.decimation)
@@ -308,6 +324,17 @@ class Simulation:
         self._sampler_state = s.initial_state()
         self._pending: SampleBlock | None = None
         self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
+        env, mnt = config.environment, config.mounting
+        # the fused kinematics kernel covers Euler-angle profiles with gravity only, the
+        # sensor aligned with the body; any other motion takes the numpy kinematics
+        self._fused_kinematics = (
+            engine == "compiled" and isinstance(config.motion.attitude, EulerProfileLaw)
+            and config.motion.linear is None and not self._needs_alpha
+            and not np.any(env.omega_ie_n_rad_s) and np.array_equal(mnt.r_bs, np.eye(3)))
+        if self._fused_kinematics:
+            law = config.motion.attitude
+            assert isinstance(law, EulerProfileLaw)
+            self._profile_tables = _profile_tables((law.heading, law.pitch, law.roll))
         self._t0_s = 0.0
         self._key_base = 0
         if resume is not None:
@@ -333,45 +360,102 @@ class Simulation:
     def done(self) -> bool:
         return self._block_index * self.block_samples >= self.n_samples and self._pending is None
 
+    def _kinematics(self, t_fine: Array) -> tuple[Array, Array, Array]:
+        """``q_nb`` (Bf, 4) and the true signals in the sensor frame (Bf, 3) at ``t_fine``."""
+        cfg = self.config
+        if self._fused_kinematics:
+            from sim_core import kernels
+
+            n = t_fine.shape[0]
+            q, w, f = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+            kernels.euler_profile_kinematics(t_fine, *self._profile_tables,
+                                             float(-cfg.environment.g_n_m_s2[2]), q, w, f)
+            return q, w, f
+        kin: Kinematics
+        kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state, self._needs_alpha)
+        omega_s, f_s = ideal_signals(kin, cfg.environment, cfg.mounting)
+        return kin.q_nb, omega_s, f_s
+
+    def _sensors(self, key: int, omega_s: Array, f_s: Array, dtemp: Array) -> tuple[Array, Array]:
+        """Measured gyro (Bf, 3) and accel (Bf / ratio, 3): error model plus noise."""
+        cfg, bf, r = self.config, self._fine_block, self._ratio
+        if self.engine == "numpy":
+            gyro = apply_gyro_errors(cfg.imu.gyro, omega_s, f_s, dtemp, self.turn_on_bias_rad_s)
+            gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, key, bf, self.seed)
+            gyro += gn
+            acc_sel = slice(None, None, r)
+            accel = apply_accel_errors(cfg.imu.accel, f_s[acc_sel], dtemp[acc_sel], self.turn_on_bias_m_s2)
+            an, self._accel_state = self._accel_noise.block(self._accel_state, key, bf // r, self.seed)
+            accel += an
+            return gyro, accel
+        from sim_core import kernels
+
+        g, a = cfg.imu.gyro, cfg.imu.accel
+        gyro = np.empty((bf, 3))
+        self._gyro_state = _compiled_sensor(
+            kernels, gyro, self._gyro_noise, self._gyro_state, key, self.seed, omega_s, f_s, 1,
+            g.n_matrix(), g.nonlinearity_per_rad_s, g.scale_error, g.scale_tempco_per_degc,
+            np.asarray(g.bias_rad_s) + self.turn_on_bias_rad_s, g.bias_tempco_rad_s_per_degc,
+            np.asarray(g.g_sensitivity_rad_s_per_m_s2, dtype=np.float64), dtemp)
+        accel = np.empty((bf // r, 3))
+        self._accel_state = _compiled_sensor(
+            kernels, accel, self._accel_noise, self._accel_state, key, self.seed, f_s, f_s, r,
+            a.t_inverse(), a.nonlinearity_per_m_s2, a.scale_error, a.scale_tempco_per_degc,
+            np.asarray(a.bias_m_s2) + self.turn_on_bias_m_s2, a.bias_tempco_m_s2_per_degc,
+            np.zeros((3, 3)), dtemp)
+        return gyro, accel
+
     def _next_block(self) -> SampleBlock:
         cfg, j = self.config, self._block_index
-        bf, r, d = self._fine_block, self._ratio, self._decim
+        bf, d = self._fine_block, self._decim
         key = self._key_base + j
         fine_idx = j * bf + np.arange(bf)
         t_fine = self._t0_s + fine_idx / self._fs_fine_true
-        kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state, self._needs_alpha)
-        omega_s, f_s = ideal_signals(kin, cfg.environment, cfg.mounting)
+        q_fine, omega_s, f_s = self._kinematics(t_fine)
         temp = cfg.temperature.at(t_fine)
         dtemp = temp - self.temp0_degc
-        gyro = apply_gyro_errors(cfg.imu.gyro, omega_s, f_s, dtemp, self.turn_on_bias_rad_s)
-        gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, key, bf, self.seed)
-        gyro += gn
-        acc_sel = slice(None, None, r)
-        accel = apply_accel_errors(cfg.imu.accel, f_s[acc_sel], dtemp[acc_sel], self.turn_on_bias_m_s2)
-        an, self._accel_state = self._accel_noise.block(self._accel_state, key, bf // r, self.seed)
-        accel += an
-        out_sel = slice(None, None, d)
+        gyro, accel = self._sensors(key, omega_s, f_s, dtemp)
         index0 = j * self.block_samples
         g_add = a_add = None
         rec = cfg.imu.recording
         if rec is not None:
             a_add, g_add = rec.playback(self._playback_offset, index0, self.block_samples)
+        compiled = self.engine == "compiled"
+        if d == 1:
+            def keep(x: Array) -> Array:
+                return x
+        else:  # copies: a kept view would hold the whole internal-rate array
+            def keep(x: Array) -> Array:
+                return np.ascontiguousarray(x[::d])
+        temp_out = keep(temp)
         dig, self._sampler_state = cfg.sampling.digitise(
-            self._sampler_state, gyro, accel, g_add, a_add, temp[out_sel])
+            self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled)
         self._block_index += 1
         idx = index0 + np.arange(self.block_samples)
-        q = kin.q_nb[out_sel]
+        q = keep(q_fine)
+        if compiled:
+            from sim_core import kernels
+
+            euler = np.empty((q.shape[0], 3))
+            kernels.quat_to_euler(q, euler)
+        else:
+            euler = rot.quat_to_euler(q)
+        ft = self.dtype.type
+
+        def out(x: Array) -> Array:
+            return x if ft is np.float64 else x.astype(ft)
+
         block = SampleBlock(
             index0=index0,
-            t_s=self._t0_s + idx / self.output_rate_hz,
-            t_true_s=t_fine[out_sel],
-            q_nb=q,
-            euler_rad=rot.quat_to_euler(q),
-            omega_true_rad_s=omega_s[out_sel],
-            f_true_m_s2=f_s[out_sel],
-            temp_degc=temp[out_sel],
-            gyro_rad_s=dig.gyro_rad_s,
-            accel_m_s2=dig.accel_m_s2,
+            t_s=out(self._t0_s + idx / self.output_rate_hz),
+            t_true_s=out(keep(t_fine)),
+            q_nb=out(q),
+            euler_rad=out(euler),
+            omega_true_rad_s=out(keep(omega_s)),
+            f_true_m_s2=out(keep(f_s)),
+            temp_degc=out(temp_out),
+            gyro_rad_s=out(dig.gyro_rad_s),
+            accel_m_s2=out(dig.accel_m_s2),
             gyro_counts=dig.gyro_counts,
             accel_counts=dig.accel_counts,
             temp_counts=dig.temp_counts,
@@ -416,6 +500,67 @@ class Simulation:
         return parts[0] if len(parts) == 1 else SampleBlock.concatenate(parts)
 
 
-def run(config: SimulationConfig, *, seed: int) -> SampleBlock:
-    """The whole batch: the concatenation of the simulation's blocks."""
-    return SampleBlock.concatenate(list(Simulation(config, seed=seed).blocks()))
+def _profile_tables(profiles: tuple[Profile, Profile, Profile]) -> tuple[Array, Any, Any, Array]:
+    """Three profiles' segment tables, padded to one shape, for kernels.euler_profile_kinematics."""
+    tabs = [p.segment_table() for p in profiles]
+    s = max(1, max(t[0].shape[1] for t in tabs))
+    tb = np.zeros((3, 8, s))
+    kind = np.zeros((3, s), dtype=np.int64)
+    for a, (rows, k, _) in enumerate(tabs):
+        tb[a, :, :rows.shape[1]] = rows
+        kind[a, :k.shape[0]] = k
+    nseg = np.array([t[0].shape[1] for t in tabs], dtype=np.int64)
+    return tb, kind, nseg, np.array([t[2] for t in tabs], dtype=np.float64)
+
+
+def _compiled_sensor(
+    kernels: Any, out: Array, noise: NoiseGenerator, state: tuple[Array, ...], key: int, seed: int,
+    x_true: Array, f_true: Array, stride: int, m: Array, c2: tuple[float, ...], scale: tuple[float, ...],
+    scale_tempco: tuple[float, ...], bias: Array, bias_tempco: tuple[float, ...], g_sens: Array,
+    dtemp: Array,
+) -> tuple[Array, ...]:
+    """One sensor through ``kernels.errors_and_noise`` into ``out``; returns the new noise state."""
+    n = out.shape[0]
+    white, slow_e = noise.draws(key, n, seed)
+    terms = noise.slow_terms
+    k_terms = len(terms)
+    e = np.stack(slow_e) if k_terms else np.zeros((0, n // noise.slow_decimation, 3))
+    c = np.array([t.sigma if t.walk else t.sigma * math.sqrt(1.0 - t.phi * t.phi) for t in terms]).reshape(
+        k_terms, 3)
+    st = np.array(state, dtype=np.float64).reshape(k_terms, 3)
+    kernels.errors_and_noise(
+        out, x_true, f_true, stride, m, np.asarray(c2, dtype=np.float64),
+        1.0 + np.asarray(scale, dtype=np.float64), np.asarray(scale_tempco, dtype=np.float64),
+        bias, np.asarray(bias_tempco, dtype=np.float64), g_sens, dtemp,
+        white if white is not None else np.zeros((0, 3)), noise.white_sigma, e, c,
+        np.array([t.phi for t in terms], dtype=np.float64), np.array([t.walk for t in terms], dtype=np.bool_),
+        st, noise.slow_decimation)
+    return tuple(st[i].copy() for i in range(k_terms))
+
+
+def run(config: SimulationConfig, *, seed: int, engine: Engine = "compiled",
+        dtype: type[np.floating[Any]] = np.float64) -> SampleBlock:
+    """The whole batch: the simulation's blocks copied into arrays allocated once.
+
+    Memory is the output arrays (``dtype`` floats: 176 bytes per sample in float64, 88 in
+    float32, plus 14 bytes of counts for a chip) and one block; iterate over
+    ``Simulation(...).blocks()`` to hold one block at a time.
+    """
+    sim = Simulation(config, seed=seed, engine=engine, dtype=dtype)
+    n = sim.n_samples
+    arrays: dict[str, Any] = {}
+    for b in sim.blocks():
+        if not arrays:
+            for f in fields(SampleBlock):
+                if f.name == "index0":
+                    continue
+                v = getattr(b, f.name)
+                if isinstance(v, np.ndarray):
+                    arrays[f.name] = np.empty((n,) + v.shape[1:], dtype=v.dtype)
+                else:
+                    arrays[f.name] = None
+        lo = b.index0
+        for name, a in arrays.items():
+            if a is not None:
+                a[lo:lo + b.n] = getattr(b, name)
+    return SampleBlock(index0=0, **arrays)

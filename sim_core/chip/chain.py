@@ -146,6 +146,29 @@ class Mpu6050Chain:
         a, az = dlpf.filter_step(af, state[1], accel_m_s2)
         return g, a, (gz, az)
 
+    def filter_decimate_compiled(
+        self, state: Any, gyro_rad_s: Array, accel_m_s2: Array
+    ) -> tuple[Array, Array, Any]:
+        """:meth:`filter_blocks` then :meth:`decimate` in one compiled pass per sensor
+        (sim_core.kernels.sos_filter_keep): only the output samples are written."""
+        from sim_core import kernels
+
+        gf, af = self.gyro_filter, self.accel_filter
+        if state is None:
+            state = (dlpf.filter_steady_state(gf, gyro_rad_s[0]),
+                     dlpf.filter_steady_state(af, accel_m_s2[0]))
+        d, r = self.decimation, self.accel_ratio
+        k = np.arange(gyro_rad_s.shape[0] // d, dtype=np.int64) * d
+        outs, new_state = [], []
+        for filt, zi, x, keep in ((gf, state[0], gyro_rad_s, k), (af, state[1], accel_m_s2, k // r)):
+            sos, stage_end, complement = dlpf.realisation(filt)
+            z = np.array(zi, dtype=np.float64)  # a copy: the kernel updates it in place
+            y = np.empty((keep.shape[0], 3))
+            kernels.sos_filter_keep(np.ascontiguousarray(x), z, sos, stage_end, complement, keep, y)
+            outs.append(y)
+            new_state.append(z)
+        return outs[0], outs[1], (new_state[0], new_state[1])
+
     def decimate(self, gyro: Array, accel: Array) -> tuple[Array, Array]:
         """Output samples: every D-th gyro sample and the latest accel sample at that instant."""
         d, r = self.decimation, self.accel_ratio
@@ -161,9 +184,14 @@ class Mpu6050Chain:
         gyro_add_rad_s: Array | None,
         accel_add_m_s2: Array | None,
         temp_degc: Array,
+        *,
+        compiled: bool = False,
     ) -> tuple[DigitalOut, Any]:
-        g, a, state = self.filter_blocks(state, gyro_rad_s, accel_m_s2)
-        g, a = self.decimate(g, a)
+        if compiled:
+            g, a, state = self.filter_decimate_compiled(state, gyro_rad_s, accel_m_s2)
+        else:
+            g, a, state = self.filter_blocks(state, gyro_rad_s, accel_m_s2)
+            g, a = self.decimate(g, a)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
                    self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), state
 
@@ -202,6 +230,8 @@ class OdrChain(DirectSampling):
         gyro_add_rad_s: Array | None,
         accel_add_m_s2: Array | None,
         temp_degc: Array,
+        *,
+        compiled: bool = False,
     ) -> tuple[DigitalOut, None]:
         gk = self.spec.gyro_lsb(self.gyro_range_code) / DEG
         ak = self.spec.accel_lsb(self.accel_range_code) / G0
@@ -289,6 +319,8 @@ class Mpu6050FastChain(DirectSampling):
         gyro_add_rad_s: Array | None,
         accel_add_m_s2: Array | None,
         temp_degc: Array,
+        *,
+        compiled: bool = False,
     ) -> tuple[DigitalOut, None]:
         full = self._full
         return adc(self.spec, gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2, temp_degc,

@@ -59,9 +59,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import solve_discrete_lyapunov
-from scipy.optimize import brentq
-from scipy.signal import sosfilt
 
 Array = NDArray[np.float64]
 Sensor = Literal["gyro", "accel"]
@@ -226,10 +223,14 @@ def _prototype_cached(cfg: int, sensor: Sensor) -> DlpfPrototype:
         zeta = _ZETA_BUTTERWORTH
     elif target > 1.0:
         # Non-peaking branch, P falls from sqrt(2) to 1 on [1/sqrt(2), inf).
+        from scipy.optimize import brentq  # scipy is imported where it is used (start-up time)
+
         zeta = brentq(lambda z: _delay_product(z) - target, _ZETA_BUTTERWORTH, 1e6,
                       xtol=1e-14, rtol=1e-15)
     else:
         # Only the resonant branch reaches a product below 1 (P rises from 0 to sqrt(2)).
+        from scipy.optimize import brentq
+
         zeta = brentq(lambda z: _delay_product(z) - target, 1e-9, _ZETA_BUTTERWORTH,
                       xtol=1e-14, rtol=1e-15)
     zeta = float(zeta)
@@ -295,6 +296,8 @@ def _measured_bandwidth_hz(sos: Array, fs_hz: float) -> float:
     monotonically to 0 at fs/2 (the bilinear zeros sit at z = -1).
     """
     half = 0.5 * _dc_gain(sos) ** 2
+    from scipy.optimize import brentq
+
     return float(brentq(lambda f: _magnitude_sq(sos, fs_hz, f) - half,
                         1e-9 * fs_hz, 0.5 * fs_hz, xtol=1e-12, rtol=1e-15))
 
@@ -501,6 +504,8 @@ def filter_step(filt: DigitalFilter, zi: ArrayLike, x: ArrayLike) -> tuple[Array
         raise ValueError("zi must be finite")
     if xa.shape[0] == 0:
         return np.empty((0, 3)), za
+    from scipy.signal import sosfilt  # lazily: importing scipy.signal costs ~1 s of start-up
+
     u = xa
     new_states = []
     i = 0
@@ -512,6 +517,15 @@ def filter_step(filt: DigitalFilter, zi: ArrayLike, x: ArrayLike) -> tuple[Array
         new_states.append(zf)
         i += k
     return np.asarray(u, dtype=np.float64), np.concatenate(new_states, axis=0)
+
+
+def realisation(filt: DigitalFilter) -> tuple[Array, NDArray[np.int64], NDArray[np.bool_]]:
+    """The sections :func:`filter_step` runs, for a compiled kernel: ``sos`` (S, 6) of all
+    stages, the end row of each stage, and whether each stage is a complement ``u - G u``."""
+    f = _check_filter(filt)
+    sos = np.concatenate([st.sos for st in f._stages], axis=0)
+    ends = np.cumsum([st.sos.shape[0] for st in f._stages]).astype(np.int64)
+    return sos, ends, np.array([st.complement for st in f._stages], dtype=np.bool_)
 
 
 def _state_space(sos: Array) -> tuple[Array, Array, Array, float]:
@@ -550,6 +564,8 @@ def noise_bandwidth_hz(filt: DigitalFilter) -> float:
     """
     f = _check_filter(filt)
     a_ss, b_ss, c_ss, d_ss = _state_space(f.sos)
+    from scipy.linalg import solve_discrete_lyapunov
+
     p = solve_discrete_lyapunov(a_ss, np.outer(b_ss, b_ss))
     energy = d_ss * d_ss + float(c_ss @ p @ c_ss)
     return 0.5 * f.fs_hz * energy / _dc_gain(f.sos) ** 2

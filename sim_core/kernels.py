@@ -1,0 +1,251 @@
+"""Compiled kernels of the simulation's fast path (numba; docs/adr/0003-compiled-kernels.md).
+
+Each kernel is one pass over a block, in the order and with the arithmetic of the numpy
+reference it stands for, so the two agree to rounding (tests/test_kernels.py: 1e-12
+relative in float64):
+
+* :func:`euler_kinematics`: ``rotation.euler_to_quat``, ``motion.euler_rates_to_body_rates``
+  and the gravity-only branch of ``ideal.ideal_signals`` (row 2 of ``r_nb`` times g);
+* :func:`errors_and_noise`: ``errors.apply_gyro_errors`` / ``apply_accel_errors`` plus
+  ``noise.NoiseGenerator.block`` (white scaling, the slow AR(1) / random-walk terms and their
+  linear interpolation) on normals drawn by numpy with the same keys, so the random streams
+  are those of the reference;
+* :func:`quat_to_euler`: ``rotation.quat_to_euler``;
+* :func:`sos_filter_keep`: ``chip.dlpf.filter_step`` (scipy ``sosfilt``'s transposed direct
+  form II, per stage, complement stages as ``u - G u``), writing only the samples it is
+  asked to keep (the decimated ones).
+
+Every kernel is ``nogil=True`` (generation threads run beside the event loop and each other)
+and ``cache=True``: compiled once per machine into numba's cache (``__pycache__`` beside this
+file, or ``NUMBA_CACHE_DIR``, or the user cache when the package is read-only).
+Importing this module imports numba; :mod:`sim_core.simulation` imports it at the first block.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(nogil=True, cache=True)
+def euler_kinematics(e: np.ndarray, d1: np.ndarray, g: float, q: np.ndarray, w: np.ndarray,
+                     f_b: np.ndarray) -> None:
+    """Euler angles ``e`` and rates ``d1`` (N, 3) -> ``q_nb`` (N, 4), ``omega_b`` (N, 3) and
+    the specific force of gravity alone ``f_b`` (N, 3) (``g``: its magnitude, m/s^2)."""
+    for i in range(e.shape[0]):
+        # rotation.euler_to_quat: qz(phi) qx(theta) qy(psi), multiplied out
+        hz, hx, hy = 0.5 * e[i, 0], 0.5 * e[i, 1], 0.5 * e[i, 2]
+        cz, sz = math.cos(hz), math.sin(hz)
+        cx, sx = math.cos(hx), math.sin(hx)
+        cy, sy = math.cos(hy), math.sin(hy)
+        czcx, szsx, czsx, szcx = cz * cx, sz * sx, cz * sx, sz * cx
+        qw = czcx * cy - szsx * sy
+        qx = czsx * cy - szcx * sy
+        qy = czcx * sy + szsx * cy
+        qz = szcx * cy + czsx * sy
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = qw, qx, qy, qz
+        # motion.euler_rates_to_body_rates (Kholopov's kinematic equations)
+        # (cos, sin of pitch and roll from their half angles: no more trigonometric calls)
+        fd, td, pd = d1[i, 0], d1[i, 1], d1[i, 2]
+        ct, st = cx * cx - sx * sx, 2.0 * sx * cx
+        cp, sp = cy * cy - sy * sy, 2.0 * sy * cy
+        w[i, 0] = td * cp - fd * ct * sp
+        w[i, 1] = pd + fd * st
+        w[i, 2] = td * sp + fd * ct * cp
+        # ideal.ideal_signals without linear motion: f_b = g * (row 2 of r_nb)
+        f_b[i, 0] = 2 * (qx * qz - qw * qy) * g
+        f_b[i, 1] = 2 * (qy * qz + qw * qx) * g
+        f_b[i, 2] = (1 - 2 * (qx * qx + qy * qy)) * g
+
+
+@njit(nogil=True, cache=True)
+def _profile_at(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float, end_t: float, end_v: float,
+                t: float) -> tuple[float, float]:
+    """One profile's value and first derivative at ``t`` (profiles.Profile.evaluate, order 1).
+
+    ``tb`` (8, S): rows start, v0, slope, move_s, amp, omega, phase, offset; ``kind`` (S,).
+    """
+    if nseg == 0:
+        return initial, 0.0
+    if t >= end_t:
+        return end_v, 0.0
+    lo, hi = 0, nseg  # searchsorted(start, t, side="right") - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if tb[0, mid] <= t:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = lo - 1
+    if i < 0:
+        return initial, 0.0
+    tau = t - tb[0, i]
+    k = kind[i]
+    v0, slope = tb[1, i], tb[2, i]
+    if k == 0:  # hold
+        return v0, 0.0
+    if k == 1:  # constant slope
+        return v0 + slope * tau, slope
+    if k == 2:  # ramp: move, then hold
+        if tau < tb[3, i]:
+            return v0 + slope * tau, slope
+        return v0 + slope * tb[3, i], 0.0
+    amp, om = tb[4, i], tb[5, i]
+    ph = om * tau + tb[6, i]
+    return tb[7, i] + amp * math.sin(ph), amp * om * math.cos(ph)
+
+
+@njit(nogil=True, cache=True)
+def euler_profile_kinematics(t: np.ndarray, tb: np.ndarray, kind: np.ndarray, nseg: np.ndarray,
+                             scal: np.ndarray, g: float, q: np.ndarray, w: np.ndarray,
+                             f_b: np.ndarray) -> None:
+    """:func:`euler_kinematics` of the three Euler-angle profiles evaluated at ``t`` (N,).
+
+    ``tb`` (3, 8, S), ``kind`` (3, S), ``nseg`` (3,), ``scal`` (3, 3): per angle the segment
+    table of :func:`_profile_at` and (initial, end_t, end_v).
+    """
+    e = np.empty((1, 3))
+    d1 = np.empty((1, 3))
+    for i in range(t.shape[0]):
+        for a in range(3):
+            v, dv = _profile_at(tb[a], kind[a], nseg[a], scal[a, 0], scal[a, 1], scal[a, 2], t[i])
+            e[0, a] = v
+            d1[0, a] = dv
+        euler_kinematics(e, d1, g, q[i:i + 1], w[i:i + 1], f_b[i:i + 1])
+
+
+@njit(nogil=True, cache=True)
+def quat_to_euler(q: np.ndarray, out: np.ndarray) -> None:
+    """Euler angles [heading, pitch, roll] (N, 3) of unit quaternions (N, 4) into ``out``."""
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        r21 = 2 * (y * z + w * x)
+        r20 = 2 * (x * z - w * y)
+        r22 = 1 - 2 * (x * x + y * y)
+        r01 = 2 * (x * y - w * z)
+        r11 = 1 - 2 * (x * x + z * z)
+        out[i, 0] = math.atan2(-r01, r11)
+        out[i, 1] = math.asin(min(max(r21, -1.0), 1.0))
+        out[i, 2] = math.atan2(-r20, r22)
+
+
+@njit(nogil=True, cache=True)
+def errors_and_noise(out: np.ndarray, x_true: np.ndarray, f_true: np.ndarray, stride: int,
+                     m: np.ndarray, c2: np.ndarray, k1: np.ndarray, k_t: np.ndarray, b1: np.ndarray,
+                     b_t: np.ndarray, g_sens: np.ndarray, dtemp: np.ndarray,
+                     white: np.ndarray, ws: np.ndarray, e_slow: np.ndarray, c_slow: np.ndarray,
+                     phi: np.ndarray, walk: np.ndarray, state: np.ndarray, d: int) -> None:
+    """One sensor's measured signal (n, 3) into ``out``; ``state`` (K, 3) is updated in place.
+
+    Error model (errors.py, Kholopov): ``k (M x + c2 x^2) + b (+ G f)`` with
+    ``k = k1 + k_t dT``, ``b = b1 + b_t dT``, on the true signal ``x_true[i * stride]``
+    (``f_true`` the true specific force for the g-sensitivity ``g_sens``, skipped when all zero;
+    ``c2`` all zero skips the nonlinearity). Noise (noise.py): ``white * ws`` plus the K slow
+    terms from their normals ``e_slow`` (K, n / d, 3): ``x = phi x + c e`` (GM) or
+    ``x = x + c e`` (walk), summed and interpolated linearly over ``d`` samples from the last
+    values ``state``. ``white`` may have no rows (no white noise).
+    """
+    n = out.shape[0]
+    n_terms = e_slow.shape[0]
+    ms = n // d
+    use_c2 = c2[0] != 0.0 or c2[1] != 0.0 or c2[2] != 0.0
+    use_g = False
+    for a in range(3):
+        for b in range(3):
+            if g_sens[a, b] != 0.0:
+                use_g = True
+    slow = np.zeros((ms, 3))
+    last_sum = np.zeros(3)
+    for k in range(n_terms):
+        for j in range(3):
+            last = state[k, j]
+            last_sum[j] += last
+            c = c_slow[k, j]
+            if walk[k]:
+                s = 0.0
+                for i in range(ms):
+                    s += e_slow[k, i, j] * c
+                    slow[i, j] += s + last
+                state[k, j] = s + last
+            else:
+                p = phi[k]
+                y = last
+                for i in range(ms):
+                    y = e_slow[k, i, j] * c + p * y
+                    slow[i, j] += y
+                state[k, j] = y
+    has_white = white.shape[0] > 0
+    for i in range(n):
+        src = i * stride
+        dt = dtemp[src]
+        x0, x1, x2 = x_true[src, 0], x_true[src, 1], x_true[src, 2]
+        s = i // d
+        frac = ((i - s * d) + 1) / d
+        for j in range(3):
+            v = m[j, 0] * x0 + m[j, 1] * x1 + m[j, 2] * x2
+            if use_c2:
+                v = v + c2[j] * v * v
+            v = (k1[j] + k_t[j] * dt) * v + (b1[j] + b_t[j] * dt)
+            if use_g:
+                v = v + (f_true[src, 0] * g_sens[j, 0] + f_true[src, 1] * g_sens[j, 1]
+                         + f_true[src, 2] * g_sens[j, 2])
+            nz = white[i, j] * ws[j] if has_white else 0.0
+            if n_terms:
+                if d == 1:
+                    nz += slow[s, j]
+                else:
+                    prev = last_sum[j] if s == 0 else slow[s - 1, j]
+                    nz = (nz + prev) + (slow[s, j] - prev) * frac
+            out[i, j] = v + nz
+
+
+@njit(nogil=True, cache=True)
+def sos_filter_keep(x: np.ndarray, zi: np.ndarray, sos: np.ndarray, stage_end: np.ndarray,
+                    complement: np.ndarray, keep: np.ndarray, out: np.ndarray) -> None:
+    """Filter (N, 3) ``x`` through the stages of a DLPF; ``out[k] = y[keep[k]]``.
+
+    ``sos`` (S, 6) the realisation sections of all stages, stage ``s`` owning rows
+    ``stage_end[s - 1]:stage_end[s]``; a ``complement`` stage outputs ``u - sosfilt(u)``.
+    ``zi`` (S, 2, 3) is the state, updated in place; ``keep`` is non-decreasing.
+    """
+    n = x.shape[0]
+    n_stages = stage_end.shape[0]
+    nk = keep.shape[0]
+    for j in range(3):
+        k = 0
+        for i in range(n):
+            u = x[i, j]
+            r0 = 0
+            for st in range(n_stages):
+                r1 = stage_end[st]
+                xc = u
+                for r in range(r0, r1):  # scipy sosfilt, transposed direct form II
+                    xn = sos[r, 0] * xc + zi[r, 0, j]
+                    zi[r, 0, j] = sos[r, 1] * xc - sos[r, 4] * xn + zi[r, 1, j]
+                    zi[r, 1, j] = sos[r, 2] * xc - sos[r, 5] * xn
+                    xc = xn
+                u = u - xc if complement[st] else xc
+                r0 = r1
+            while k < nk and keep[k] == i:
+                out[k, j] = u
+                k += 1
+
+
+def warm() -> None:
+    """Compile (or load from the cache) every kernel on tiny inputs."""
+    z3 = np.zeros((4, 3))
+    euler_profile_kinematics(np.zeros(4), np.zeros((3, 8, 1)), np.zeros((3, 1), dtype=np.int64),
+                             np.zeros(3, dtype=np.int64), np.zeros((3, 3)), 9.8, np.zeros((4, 4)),
+                             np.zeros((4, 3)), np.zeros((4, 3)))
+    euler_kinematics(z3, z3, 9.8, np.zeros((4, 4)), np.zeros((4, 3)), np.zeros((4, 3)))
+    quat_to_euler(np.ones((4, 4)) * 0.5, np.zeros((4, 3)))
+    eye = np.eye(3)
+    v3 = np.zeros(3)
+    errors_and_noise(np.zeros((4, 3)), z3, z3, 1, eye, v3, v3 + 1, v3, v3, v3, np.zeros((3, 3)),
+                     np.zeros(4), z3, v3, np.zeros((1, 2, 3)), np.zeros((1, 3)), np.zeros(1),
+                     np.zeros(1, dtype=np.bool_), np.zeros((1, 3)), 2)
+    sos = np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+    sos_filter_keep(z3, np.zeros((1, 2, 3)), sos, np.array([1], dtype=np.int64),
+                    np.zeros(1, dtype=np.bool_), np.arange(4, dtype=np.int64), np.zeros((4, 3)))

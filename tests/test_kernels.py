@@ -1,0 +1,174 @@
+"""The compiled path (sim_core.kernels) against the numpy reference, run() memory, float32.
+
+Tolerance: 1e-12 relative to each field's largest magnitude. The kernels follow the
+reference's arithmetic step by step; what differs is the rounding of a few operations (a
+3x3 product summed in another order, libm's atan2 / asin against numpy's, cos/sin of the
+pitch and roll from their half angles): each a few ulp, i.e. ~1e-15 relative, so 1e-12
+passes any correct kernel and fails any wrong term (an error-model or noise term is >= 1e-6
+of the signal here).
+"""
+
+import dataclasses
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from sim_core import kernels
+from sim_core.chip.chain import Mpu6050Chain, Mpu6050Settings
+from sim_core.environment import Environment
+from sim_core.errors import AccelErrors, GyroErrors
+from sim_core.ideal import Mounting
+from sim_core.motion import BodyRateLaw, EulerProfileLaw, LinearAccelLaw, Motion
+from sim_core.noise import AccelNoise, GyroNoise
+from sim_core.profiles import ConstantSlope, Hold, Profile, RampTo, Sinusoid
+from sim_core.simulation import IdealSampling, ImuModel, SampleBlock, Simulation, SimulationConfig, run
+from sim_core.temperature import WarmupTemperature
+
+REL = 1e-12
+
+EVERY_TERM = ImuModel(
+    gyro=GyroErrors(bias_rad_s=(0.01, -0.02, 0.005), bias_tempco_rad_s_per_degc=(1e-4, -1e-4, 5e-5),
+                    turn_on_bias_sigma_rad_s=(1e-3,) * 3, scale_error=(0.01, -0.01, 0.005),
+                    scale_tempco_per_degc=(1e-4, 0.0, -1e-4),
+                    nonorthogonality_rad=(0.001, -0.002, 0.0015, 0.001, -0.001, 0.002),
+                    g_sensitivity_rad_s_per_m_s2=((1e-4, 0, 0), (0, 2e-4, 0), (0, 0, -1e-4)),
+                    nonlinearity_per_rad_s=(1e-3, 0.0, -1e-3)),
+    accel=AccelErrors(bias_m_s2=(0.1, -0.2, 0.3), bias_tempco_m_s2_per_degc=(1e-3, 1e-3, 2e-3),
+                      turn_on_bias_sigma_m_s2=(0.01,) * 3, scale_error=(0.01, 0.0, -0.01),
+                      misalignment_rad=(0.002, -0.001, 0.003), nonlinearity_per_m_s2=(1e-4, 0, 0)),
+    gyro_noise=GyroNoise(density_rad_s_rthz=(8.7e-5,) * 3, bias_instability_rad_s=(2e-5,) * 3,
+                         rrw_rad_s_rts=(1e-6,) * 3, gm_sigma_rad_s=(1e-4,) * 3, gm_tau_s=5.0),
+    accel_noise=AccelNoise(density_m_s2_rthz=(4e-3,) * 3, bias_instability_m_s2=(1e-4,) * 3,
+                           rrw_m_s2_rts=(1e-5,) * 3),
+)
+
+# every segment kind, the value holding after the end, one angle with no segment at all
+SEGMENTS = EulerProfileLaw(
+    heading=Profile(initial=0.3, segments=(Hold(duration_s=0.4), ConstantSlope(slope=0.5, duration_s=0.7),
+                                           RampTo(target=-1.0, slope_limit=2.0, duration_s=1.5),
+                                           Sinusoid(amplitude=0.8, frequency_hz=1.3, duration_s=2.0,
+                                                    phase_rad=0.4, offset=0.1))),
+    pitch=Profile(segments=(Sinusoid(amplitude=0.3, frequency_hz=0.3, duration_s=math.inf),)),
+)
+SINES = EulerProfileLaw(**{
+    a: Profile(segments=(Sinusoid(amplitude=amp, frequency_hz=f, duration_s=math.inf),))
+    for a, amp, f in (("heading", 1.0, 0.1), ("pitch", 0.3, 0.3), ("roll", 0.5, 0.2))})
+FIELDS = ("t_s", "t_true_s", "q_nb", "euler_rad", "omega_true_rad_s", "f_true_m_s2", "temp_degc",
+          "gyro_rad_s", "accel_m_s2")
+
+
+def _cfg(sampling=None, duration_s=6.0, **kw):
+    base = {"imu": EVERY_TERM, "motion": Motion(attitude=SEGMENTS),
+            "temperature": WarmupTemperature(ambient_degc=25.0, rise_degc=10.0, tau_s=3.0)}
+    base.update(kw)
+    return SimulationConfig(duration_s=duration_s, sampling=sampling or IdealSampling(fs_hz=400.0), **base)
+
+
+def _assert_close(a: SampleBlock, b: SampleBlock) -> None:
+    assert a.n == b.n
+    for name in FIELDS:
+        x, y = getattr(a, name), getattr(b, name)
+        scale = max(float(np.max(np.abs(y))), 1e-300)
+        err = float(np.max(np.abs(x - y))) / scale
+        assert err <= REL, f"{name}: {err:.3g} relative"
+
+
+@pytest.mark.parametrize("motion", [
+    Motion(attitude=SEGMENTS),
+    Motion(attitude=SINES),
+    # the numpy kinematics (not fused), the compiled error model and noise
+    Motion(attitude=BodyRateLaw(rate_x=Profile(segments=(Sinusoid(amplitude=0.5, frequency_hz=0.7,
+                                                                  duration_s=math.inf),)))),
+    Motion(attitude=SINES, linear=LinearAccelLaw(vibration=((0, 0.5, 3.0, 0.0),))),
+], ids=["segments", "sines", "body-rates", "linear-motion"])
+def test_compiled_path_equals_the_numpy_reference(motion):
+    cfg = _cfg(motion=motion)
+    _assert_close(run(cfg, seed=5), run(cfg, seed=5, engine="numpy"))
+
+
+def test_compiled_path_with_mounting_lever_arm_and_earth_rate():
+    cfg = _cfg(mounting=Mounting(sensor_euler_rad=(0.1, 0.2, -0.3), lever_arm_b_m=(0.1, 0.0, 0.05)),
+               environment=Environment(earth_rotation=True, latitude_rad=0.8))
+    _assert_close(run(cfg, seed=2), run(cfg, seed=2, engine="numpy"))
+
+
+@pytest.mark.parametrize(("dlpf_cfg", "div"), [(0, 79), (0, 7), (3, 9), (6, 0)])
+def test_compiled_chain_equals_the_numpy_reference(dlpf_cfg, div):
+    cfg = _cfg(Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=dlpf_cfg, smplrt_div=div)), duration_s=8.0)
+    a, b = run(cfg, seed=3), run(cfg, seed=3, engine="numpy")
+    for name in ("t_s", "t_true_s", "q_nb", "omega_true_rad_s", "f_true_m_s2", "temp_degc"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert float(np.max(np.abs(x - y))) <= REL * float(np.max(np.abs(y))), name
+    # counts: a ~1e-15 difference before rounding flips a count only at a near-exact tie
+    for x, y in ((a.gyro_counts, b.gyro_counts), (a.accel_counts, b.accel_counts)):
+        d = np.abs(x.astype(np.int32) - y)
+        assert d.max() <= 1 and np.count_nonzero(d) <= max(1, d.size // 10_000)
+    np.testing.assert_array_equal(a.temp_counts, b.temp_counts)
+
+
+def test_compiled_stream_equals_batch_bit_for_bit():
+    cfg = _cfg(Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=79)), duration_s=12.0)
+    batch = run(cfg, seed=8)
+    sim = Simulation(cfg, seed=8)
+    parts = []
+    while (b := sim.read(333)) is not None:
+        parts.append(b)
+    got = SampleBlock.concatenate(parts)
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(got, name), getattr(batch, name))
+
+
+def test_float32_is_the_float64_run_rounded():
+    cfg = _cfg()
+    a, b = run(cfg, seed=4, dtype=np.float32), run(cfg, seed=4)
+    for name in FIELDS:
+        x = getattr(a, name)
+        assert x.dtype == np.float32
+        np.testing.assert_array_equal(x, getattr(b, name).astype(np.float32))
+
+
+def test_bad_engine_and_dtype():
+    with pytest.raises(ValueError, match="engine"):
+        Simulation(_cfg(), seed=0, engine="fortran")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="dtype"):
+        Simulation(_cfg(), seed=0, dtype=np.int16)  # type: ignore[arg-type]
+
+
+def test_chain_blocks_hold_no_internal_rate_arrays():
+    # DLPF_CFG 0 -> 100 Hz: a block of 512 outputs is computed from 40 960 internal samples; a
+    # kept view of those would hold 80x its own size (issue 11: 3.9 MB per 512 samples)
+    cfg = _cfg(Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=79)), duration_s=10.0)
+    for engine in ("compiled", "numpy"):
+        b = Simulation(cfg, seed=1, engine=engine).read_block()
+        assert b is not None
+        for f in dataclasses.fields(b):
+            v = getattr(b, f.name)
+            if isinstance(v, np.ndarray):
+                owner = v if v.base is None else v.base
+                assert owner.nbytes <= 2 * v.nbytes, (engine, f.name, owner.nbytes, v.nbytes)
+
+
+def test_run_allocates_the_output_once():
+    # 300 000 samples. The output is 176 bytes per sample in float64 (9 fields), 88 in float32;
+    # beside it a run holds one generation block of 32 768 samples while it works: measured
+    # 13 MB (about 40 arrays of 32 768 x 3), so 24 MiB of slack. The old run() kept every block
+    # and then concatenated them: 360 bytes per sample measured, 108 MB here, over the bound.
+    cfg = SimulationConfig(duration_s=300.0, sampling=IdealSampling(fs_hz=1000.0), imu=EVERY_TERM,
+                           motion=Motion(attitude=SINES))
+    run(cfg, seed=0, dtype=np.float32, engine="compiled")  # kernels and imports out of the measurement
+    for dtype, out_bytes in ((np.float64, 176), (np.float32, 88)):
+        tracemalloc.start()
+        b = run(cfg, seed=0, dtype=dtype)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        assert sum(getattr(b, n).nbytes for n in FIELDS) == out_bytes * b.n
+        assert peak <= out_bytes * b.n + 24 * 2**20, (dtype, peak / b.n)
+
+
+def test_warm_compiles_every_kernel():
+    kernels.warm()
+    for k in (kernels.euler_kinematics, kernels.euler_profile_kinematics, kernels.quat_to_euler,
+              kernels.errors_and_noise, kernels.sos_filter_keep):
+        assert k.signatures, k
