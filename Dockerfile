@@ -15,8 +15,14 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY sim_core ./sim_core
 COPY service ./service
+# numba's compiled kernels (docs/adr/0003-compiled-kernels.md): the installed package is not
+# writable by the service user, so the cache lives here, compiled at build time (a request
+# would otherwise pay ~10 s of compilation) and writable (another CPU recompiles into it).
+ENV NUMBA_CACHE_DIR=/var/cache/imutwin-numba
 RUN pip install . \
-    && useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin imutwin
+    && useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin imutwin \
+    && python -c "from sim_core import kernels; kernels.warm()" \
+    && chown -R imutwin "$NUMBA_CACHE_DIR"
 
 USER imutwin
 

@@ -8,7 +8,9 @@ white + flicker (bias instability) + random-walk noise, a warming die):
 * paper model, naive numpy: :func:`paper_model_numpy`, the same physics written the plain
   way (rotation matrices, Kholopov's error model, white noise, flicker as a sum of
   Gauss-Markov terms filtered at the full rate, a random walk by cumsum);
-* imutwin, ideal sampling at 1 kHz (``sim_core.simulation.run``);
+* imutwin, ideal sampling at 1 kHz: ``sim_core.simulation.run`` (the whole batch, nine float
+  fields: 176 bytes per sample written), and the same blocks iterated and dropped (what a
+  stream or an NPY writer holds);
 * ``imutwin simulate`` to NPY, end to end, in a subprocess (start-up, scenario parsing, the
   simulation, encoding and writing the file);
 * the MPU-6050 chain at DLPF_CFG 0 (gyro 8 kHz inside) -> 1 kHz and -> 100 Hz output, and
@@ -48,7 +50,7 @@ from sim_core.errors import AccelErrors, GyroErrors
 from sim_core.motion import EulerProfileLaw, Motion
 from sim_core.noise import AccelNoise, GyroNoise, flicker_terms
 from sim_core.profiles import Profile, Sinusoid
-from sim_core.simulation import IdealSampling, ImuModel, Sampler, SimulationConfig, run
+from sim_core.simulation import IdealSampling, ImuModel, Sampler, Simulation, SimulationConfig, run
 from sim_core.temperature import WarmupTemperature
 
 DEG = math.pi / 180.0
@@ -230,12 +232,17 @@ def core_cases(duration_s: float, workdir: Path) -> list[Case]:
         cfg = config(sampling, dur)
         return lambda: run(cfg, seed=1).n
 
+    def blocks(sampling: Sampler, dur: float) -> Callable[[], int]:
+        cfg = config(sampling, dur)
+        return lambda: sum(b.n for b in Simulation(cfg, seed=1).blocks())
+
     chain_1k = Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=7))
     chain_100 = Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=79))
     cases = [
         Case("floor: numpy, 6 normals per sample", floor),
         Case("paper model, plain numpy, 1 kHz", paper),
         Case("imutwin core, ideal sampling, 1 kHz", sim(IdealSampling(fs_hz=1000.0), duration_s)),
+        Case("imutwin core, blocks(), nothing kept", blocks(IdealSampling(fs_hz=1000.0), duration_s)),
         Case("imutwin simulate -> NPY, end to end", cli_case(duration_s, workdir)),
         Case("MPU-6050 chain, DLPF_CFG 0 -> 1 kHz", sim(chain_1k, duration_s / 4)),
         Case("MPU-6050 chain, DLPF_CFG 0 -> 100 Hz", sim(chain_100, duration_s)),

@@ -10,6 +10,7 @@ of the signal here).
 
 import dataclasses
 import math
+import pathlib
 import tracemalloc
 
 import numpy as np
@@ -167,8 +168,18 @@ def test_run_allocates_the_output_once():
         assert peak <= out_bytes * b.n + 24 * 2**20, (dtype, peak / b.n)
 
 
-def test_warm_compiles_every_kernel():
+def test_warm_compiles_every_kernel_and_each_releases_the_gil_and_is_cached():
     kernels.warm()
     for k in (kernels.euler_kinematics, kernels.euler_profile_kinematics, kernels.quat_to_euler,
               kernels.errors_and_noise, kernels.sos_filter_keep):
         assert k.signatures, k
+        assert k.targetoptions["nogil"] is True, k  # generation threads run beside the event loop
+        assert type(k._cache).__name__ == "FunctionCache", k  # compiled once per machine
+
+
+def test_the_image_compiles_the_kernels_at_build_time_into_a_writable_cache():
+    # the installed package is read-only for the service user and it has no home directory:
+    # without NUMBA_CACHE_DIR numba has nowhere to cache and the first request compiles (~10 s)
+    text = (pathlib.Path(__file__).resolve().parents[1] / "Dockerfile").read_text()
+    assert "ENV NUMBA_CACHE_DIR=" in text
+    assert "kernels.warm()" in text and 'chown -R imutwin "$NUMBA_CACHE_DIR"' in text
