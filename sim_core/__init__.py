@@ -1,6 +1,7 @@
 """imutwin's stateless numerical core: motion, ideal signals, error model, noise, chip chain.
 
-No web code lives here: sim_core imports only the standard library, numpy and scipy.
+No web code lives here: sim_core imports only the standard library, numpy, scipy and numba
+(the compiled kernels, docs/adr/0003-compiled-kernels.md).
 """
 
 MODEL_VERSION = "0.1.0"

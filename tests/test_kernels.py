@@ -11,6 +11,8 @@ of the signal here).
 import dataclasses
 import math
 import pathlib
+import subprocess
+import sys
 import tracemalloc
 
 import numpy as np
@@ -183,3 +185,14 @@ def test_the_image_compiles_the_kernels_at_build_time_into_a_writable_cache():
     text = (pathlib.Path(__file__).resolve().parents[1] / "Dockerfile").read_text()
     assert "ENV NUMBA_CACHE_DIR=" in text
     assert "kernels.warm()" in text and 'chown -R imutwin "$NUMBA_CACHE_DIR"' in text
+
+
+def test_importing_the_core_imports_neither_scipy_signal_nor_numba():
+    # start-up time (issue 11: the CLI spent 2-4 s before its first sample, mostly importing
+    # scipy.signal); they are imported by the first block that needs them
+    code = ("import sys, sim_core.simulation, sim_core.chip.chain, sim_core.motion, sim_core.noise;"
+            "print(sorted(m for m in ('scipy.signal', 'scipy.optimize', 'scipy.interpolate', 'numba')"
+            " if m in sys.modules))")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+    assert out.stdout.strip() == "[]"
