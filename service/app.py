@@ -12,11 +12,12 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.cors import CORSMiddleware
+from starlette.requests import ClientDisconnect
 
-from service.metrics import MetricsMiddleware
+from service.metrics import CLIENT_CLOSED, MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
 from service.routes import dashboard, devices, health, presets, recordings, scenarios, simulations, streams
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
@@ -74,6 +75,14 @@ async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     return _problem(ProblemError(exc.status_code, kind, detail, headers=dict(exc.headers or {})), request)
 
 
+async def _on_client_disconnect(request: Request, exc: Exception) -> Response:
+    """The client went away mid-request (e.g. mid-upload): not a server error. One log line;
+    the 499 never reaches the client, it is what /metrics counts."""
+    log.info("client %s went away during %s %s", request.client.host if request.client else "?",
+             request.method, request.url.path)
+    return Response(status_code=CLIENT_CLOSED)
+
+
 async def _on_internal(request: Request, exc: Exception) -> JSONResponse:
     log.exception("internal error on %s %s", request.method, request.url.path, exc_info=exc)
     return _problem(ProblemError(500, "internal", "an internal error occurred; it has been logged"), request)
@@ -127,6 +136,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
+    app.add_exception_handler(ClientDisconnect, _on_client_disconnect)
     app.add_exception_handler(Exception, _on_internal)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],

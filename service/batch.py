@@ -26,6 +26,19 @@ class Batch:
     encoder: Encoder
     converted: ConvertedScenario
     n_samples: int
+    producer: Prefetch[Any] | None = None
+
+    def close(self) -> None:
+        """Stop generating (a response that ended early: the client left or stopped reading).
+        The producer thread exits within one block's work; safe more than once."""
+        if self.producer is not None:
+            self.producer.close()
+        close = getattr(self.chunks, "close", None)
+        if callable(close):
+            try:
+                close()
+            except ValueError:  # the encoder is mid-chunk in a worker thread; the producer is stopped
+                pass
 
     @property
     def media_type(self) -> str:
@@ -98,7 +111,8 @@ def prepare_batch(
         raise scenario_problem(ScenarioError("", str(exc))) from None
     blocks = Prefetch(itertools.chain([] if first is None else [first], sim.blocks()))
     enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
-    return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n)
+    return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n,
+                 producer=blocks)
 
 
 def parse_and_prepare(

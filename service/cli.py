@@ -1,6 +1,8 @@
 """``imutwin``: serve the API, simulate offline, list presets, print the OpenAPI document.
 
-    imutwin serve [--host H] [--port P] [--log-level L]
+    imutwin serve [--host H] [--port P] [--log-level L] [--header-timeout S] [--body-timeout S]
+                  [--keep-alive-timeout S] [--write-timeout S] [--max-connections N]
+                  [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
@@ -27,7 +29,12 @@ from pydantic import ValidationError
 from service.formats import FORMATS, Format, format_from_filename
 from service.problems import ProblemError
 
-_ENV_FLAGS = {"host": "IMUTWIN_HOST", "port": "IMUTWIN_PORT", "log_level": "IMUTWIN_LOG_LEVEL"}
+# `imutwin serve` flag (argparse dest) -> the setting it sets; exported to the environment so that
+# the factory (uvicorn runs service.app:create_app) reads the same values as the protocol.
+_ENV_FLAGS = {name: "IMUTWIN_" + name.upper() for name in (
+    "host", "port", "log_level",
+    "header_timeout_s", "body_timeout_s", "keep_alive_timeout_s", "write_timeout_s",
+    "max_connections", "max_header_bytes", "max_concurrent_batches", "batch_queue_s")}
 
 
 def _print_problem(exc: ProblemError, where: str) -> None:
@@ -59,15 +66,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import gc
 
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
-    from service.ws.server import uvicorn_ws_options
+    from service.ws.server import uvicorn_options
 
     # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
     # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
     gc.freeze()
-    # the WebSocket options (deflate only on request, max_message_bytes) come from the settings
+    # protocol, timeouts, caps and WebSocket options all come from the settings (one place)
     uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                log_level=settings.log_level, proxy_headers=False, server_header=False,
-                **uvicorn_ws_options(settings))
+                **uvicorn_options(settings))
     return 0
 
 
@@ -237,6 +243,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
     s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
     s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    lim = s.add_argument_group("limits (docs/api.md, 'Limits and security'; per process)")
+    for flag, kind, what in (
+            ("header-timeout", float, "seconds for a request head (default 10)"),
+            ("body-timeout", float, "seconds for a request body after its head (default 60)"),
+            ("keep-alive-timeout", float, "seconds an idle kept-alive connection stays open (default 5)"),
+            ("write-timeout", float, "seconds a client may read nothing of a response (default 60)"),
+            ("max-connections", int, "open connections; a request past them is a 503 (default 1000)"),
+            ("max-header-bytes", int, "largest request head; more is a 431 (default 16384)"),
+            ("max-concurrent-batches", int, "batch generations at once (default 8)"),
+            ("batch-queue", float, "seconds a batch waits for a slot before its 503 (default 2)")):
+        dest = flag.replace("-", "_") + ("_s" if kind is float else "")
+        lim.add_argument(f"--{flag}", dest=dest, type=kind, metavar="S" if kind is float else "N",
+                         help=f"{_ENV_FLAGS[dest]}: {what}")
     s.set_defaults(func=cmd_serve)
 
     m = sub.add_parser("simulate", help="run a scenario offline and write the batch to a file")

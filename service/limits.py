@@ -1,30 +1,45 @@
-"""Limits the settings impose: request body size, concurrent streams (and devices)."""
+"""Limits the settings impose: request body size and read time, concurrent batch generations,
+concurrent streams (and devices). The connection-level ones (request head, write timeout,
+connections) are in service/http_guard.py."""
 
 from __future__ import annotations
 
+import math
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections import deque
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager, contextmanager
 
+import anyio
 from starlette.requests import Request
 
 from service.metrics import Gauge
 from service.problems import ProblemError
 
 
-async def read_body(request: Request, max_bytes: int) -> bytes:
-    """The request body, or a 413 problem as soon as it passes ``max_bytes``."""
+async def read_body(request: Request, max_bytes: int, *, timeout_s: float) -> bytes:
+    """The request body, or a 413 problem as soon as it passes ``max_bytes``, or a 408 (which
+    closes the connection) if it has not all arrived ``timeout_s`` after the call.
+
+    A client that disconnects meanwhile raises starlette's ``ClientDisconnect``: the app
+    counts it as a 499, not an error (service/app.py)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
         raise ProblemError(413, "body-too-large",
                            f"the body has {int(declared)} bytes; this server accepts at most {max_bytes}")
     chunks: list[bytes] = []
     size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > max_bytes:
-            raise ProblemError(413, "body-too-large", f"the body exceeds {max_bytes} bytes")
-        chunks.append(chunk)
+    try:
+        with anyio.fail_after(timeout_s):
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > max_bytes:
+                    raise ProblemError(413, "body-too-large", f"the body exceeds {max_bytes} bytes")
+                chunks.append(chunk)
+    except TimeoutError:
+        raise ProblemError(408, "request-timeout",
+                           f"the body did not arrive within {timeout_s:g} s ({size} bytes came)",
+                           headers={"Connection": "close"}) from None
     body = b"".join(chunks)
     if not body.strip():
         raise ProblemError(400, "malformed-json", "the request body is empty; send a scenario document")
@@ -67,6 +82,70 @@ class SlotLimiter:
     @contextmanager
     def slot(self) -> Iterator[None]:
         self.acquire()
+        try:
+            yield
+        finally:
+            self.release()
+
+
+class BatchGate:
+    """At most ``limit`` batch generations at once. One more waits up to ``wait_s`` for a
+    slot (first come, first served), then is a 503 ``overloaded`` problem with Retry-After.
+
+    Used from the event loop only (acquire in the route, release when the response ends)."""
+
+    def __init__(self, limit: int, wait_s: float, gauge: Gauge | None = None) -> None:
+        self.limit = limit
+        self.wait_s = wait_s
+        self.gauge = gauge
+        self._held = 0
+        self._waiters: deque[anyio.Event] = deque()
+
+    @property
+    def held(self) -> int:
+        return self._held
+
+    async def acquire(self) -> None:
+        if self._held < self.limit and not self._waiters:
+            self._take()
+            return
+        ready = anyio.Event()
+        self._waiters.append(ready)
+        try:
+            with anyio.move_on_after(self.wait_s):
+                await ready.wait()
+        except BaseException:  # cancelled while waiting: pass on a slot handed over meanwhile
+            if ready.is_set():
+                self.release()
+            else:
+                self._waiters.remove(ready)
+            raise
+        if ready.is_set():
+            return  # release() handed its slot over
+        self._waiters.remove(ready)
+        raise ProblemError(503, "overloaded",
+                           f"{self._held} batch generations are running (this server runs at most "
+                           f"{self.limit} at once) and none finished within {self.wait_s:g} s; retry later",
+                           headers={"Retry-After": str(max(1, math.ceil(self.wait_s)))})
+
+    def _take(self) -> None:
+        self._held += 1
+        if self.gauge is not None:
+            self.gauge.add(1)
+
+    def release(self) -> None:
+        if self._held == 0:
+            raise RuntimeError("release without acquire (batches)")
+        if self._waiters:
+            self._waiters.popleft().set()  # the slot goes to the longest waiter, still held
+            return
+        self._held -= 1
+        if self.gauge is not None:
+            self.gauge.add(-1)
+
+    @asynccontextmanager
+    async def slot(self) -> AsyncIterator[None]:
+        await self.acquire()
         try:
             yield
         finally:

@@ -4,6 +4,12 @@ Counters are updated from worker threads (blocks are generated off the event loo
 every update takes a lock. Series:
 
 * ``imutwin_http_requests_total{route, method, status}`` - route is the path template;
+  status 499 (nginx's "client closed request") for a client that went away before its
+  response was complete, never 500;
+* ``imutwin_http_client_disconnects_total{phase}`` - those 499s by when the client left:
+  ``request`` (before the response started: mid-upload) or ``response`` (mid-download, or
+  dropped for reading nothing within the write timeout);
+* ``imutwin_active_batches`` - batch generations running (simulations, validate, analyze);
 * ``imutwin_samples_generated_total`` - output samples produced, every path;
 * ``imutwin_active_streams`` - open sample streams (fed by the WebSocket side);
 * ``imutwin_stream_lateness_seconds`` - how late stream messages leave against the
@@ -146,7 +152,11 @@ class Metrics:
     def __init__(self) -> None:
         self.requests = Counter("imutwin_http_requests_total", "HTTP requests by route, method, status",
                                 ("route", "method", "status"))
+        self.client_disconnects = Counter(
+            "imutwin_http_client_disconnects_total",
+            "Clients that went away before their response was complete (counted as status 499)", ("phase",))
         self.samples = Counter("imutwin_samples_generated_total", "Output samples generated")
+        self.active_batches = Gauge("imutwin_active_batches", "Batch generations running")
         self.active_streams = Gauge("imutwin_active_streams", "Open sample streams")
         self.stream_lateness = Histogram(
             "imutwin_stream_lateness_seconds", "Lateness of stream messages against the simulated clock",
@@ -157,14 +167,22 @@ class Metrics:
 
     def render(self) -> str:
         lines: list[str] = []
-        for m in (self.requests, self.samples, self.active_streams, self.stream_lateness,
+        for m in (self.requests, self.client_disconnects, self.samples, self.active_batches,
+                  self.active_streams, self.stream_lateness,
                   self.stream_skipped, self.active_devices):
             lines += m.render()
         return "\n".join(lines) + "\n"
 
 
+CLIENT_CLOSED = 499  # nginx's "client closed request": no HTTP status says it
+
+
 class MetricsMiddleware:
-    """Counts every HTTP request by route template (``unmatched`` if no route matched)."""
+    """Counts every HTTP request by route template (``unmatched`` if no route matched).
+
+    A request whose client disconnected (``http.disconnect`` received) before the response
+    body was complete counts as 499, whatever the app did after; one with no response and
+    no disconnect is a 500 (an exception the app did not answer)."""
 
     def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
         self.app = app
@@ -174,16 +192,32 @@ class MetricsMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        status = [500]
+        status: list[int | None] = [None]
+        complete = [False]
+        gone = [False]
+
+        async def receive_wrapper() -> Message:
+            message = await receive()
+            if message["type"] == "http.disconnect" and not complete[0]:
+                gone[0] = True
+            return message
 
         async def send_wrapper(message: Message) -> None:
             if message["type"] == "http.response.start":
                 status[0] = int(message["status"])
+            elif message["type"] == "http.response.body" and not message.get("more_body", False):
+                complete[0] = True
             await send(message)
 
         try:
-            await self.app(scope, receive, send_wrapper)
+            await self.app(scope, receive_wrapper, send_wrapper)
         finally:
             route: Any = scope.get("route")
             path = getattr(route, "path", None) or "unmatched"
-            self.metrics.requests.inc(1.0, path, scope.get("method", ""), str(status[0]))
+            if gone[0] or status[0] == CLIENT_CLOSED:
+                self.metrics.client_disconnects.inc(
+                    1.0, "request" if status[0] in (None, CLIENT_CLOSED) else "response")
+                code = CLIENT_CLOSED
+            else:
+                code = 500 if status[0] is None else status[0]
+            self.metrics.requests.inc(1.0, path, scope.get("method", ""), str(code))

@@ -4,7 +4,9 @@ The encoder (and the socket writes behind it) then overlap with the simulation i
 waiting for it: numpy and scipy release the GIL in their loops, so on two cores the two
 stages run largely in parallel. The queue is bounded (``depth`` blocks), so memory stays
 bounded however slowly the client reads; :meth:`close` (or garbage collection of the
-consumer) stops the producer.
+consumer) stops the producer: it finishes the item it is computing, drops the queued
+ones and exits (the REST response closes it when it ends, whichever way it ends:
+service/routes/simulations.py).
 """
 
 from __future__ import annotations
@@ -58,7 +60,19 @@ class Prefetch(Generic[T]):
         except BaseException as exc:  # handed to the consumer, raised there
             self._put(_Failure(exc))
             return
+        finally:
+            if self._stop.is_set():
+                self._drain()
+                self._queue.put_nowait(_END)  # a consumer blocked in get() ends too (just drained)
         self._put(_END)
+
+    def _drain(self) -> None:
+        """Drop the queued items (their memory), from either side."""
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                return
 
     def __iter__(self) -> Iterator[T]:
         return self
@@ -76,9 +90,16 @@ class Prefetch(Generic[T]):
         return item  # type: ignore[return-value]
 
     def close(self) -> None:
-        """Stop the producer (it finishes the item it is computing, then exits)."""
+        """Stop the producer (it finishes the item it is computing, then exits) and drop the
+        queued items. Safe from any thread, more than once."""
         self._stop.set()
         self._done = True
+        self._drain()
+
+    @property
+    def running(self) -> bool:
+        """True while the producer thread is alive."""
+        return self._thread.is_alive()
 
     def __del__(self) -> None:
         stop = getattr(self, "_stop", None)  # absent if __init__ refused its arguments

@@ -43,6 +43,9 @@ PROBLEM_TYPES: dict[str, str] = {
     "paused-too-long": "The stream was paused for too long",
     "device-time-limit": "The device session reached its time limit",
     "not-ready": "The service is not ready",
+    "request-timeout": "The request did not arrive in time",
+    "header-too-large": "The request head is larger than this server accepts",
+    "overloaded": "The server is at capacity; retry later",
     "http-error": "HTTP error",
     "internal": "Internal server error",
 }

@@ -45,6 +45,35 @@ class Settings(BaseSettings):
     max_device_session_s: float = Field(
         default=3600.0, gt=0, le=30 * 86400, allow_inf_nan=False,
         description="longest register-level device session (/v1/devices), wall-clock seconds")
+    # Connection and request limits (issue 9): enforced by the HTTP protocol `imutwin serve`
+    # runs (service/http_guard.py) and by the app; per process. See docs/api.md "Limits and security".
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, le=3600, allow_inf_nan=False,
+        description="a request head (request line and headers) must arrive within this many seconds of "
+                    "the connection opening (or of its first byte on a kept-alive one); else 408 and close")
+    body_timeout_s: float = Field(
+        default=60.0, gt=0, le=3600, allow_inf_nan=False,
+        description="a request body must arrive within this many seconds of its head; else 408 and close")
+    keep_alive_timeout_s: float = Field(
+        default=5.0, gt=0, le=3600, allow_inf_nan=False,
+        description="an idle kept-alive connection is closed after this many seconds")
+    write_timeout_s: float = Field(
+        default=60.0, gt=0, le=3600, allow_inf_nan=False,
+        description="a response the client stops reading for this many seconds (the send buffer stays "
+                    "full) is abandoned and its connection closed")
+    max_connections: int = Field(
+        default=1000, ge=1, le=1_000_000,
+        description="open connections (HTTP and WebSocket); a request on a connection past this is a 503")
+    max_header_bytes: int = Field(
+        default=16 * 1024, ge=1024, le=1024**2,
+        description="largest request head (request line and headers), bytes; more is a 431 and close")
+    max_concurrent_batches: int = Field(
+        default=8, ge=1, le=10_000,
+        description="batch generations at once (simulations, validate, analyze); one more waits up to "
+                    "batch_queue_s, then is a 503")
+    batch_queue_s: float = Field(
+        default=2.0, ge=0, le=600, allow_inf_nan=False,
+        description="how long a batch request waits for a free generation slot before its 503")
     cors_origins: Annotated[list[str], NoDecode] = Field(
        default_factory=list,
         description="origins allowed by CORS: a JSON list or comma-separated ('*' for any)")

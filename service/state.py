@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from starlette.requests import HTTPConnection
 
-from service.limits import SlotLimiter
+from service.limits import BatchGate, SlotLimiter
 from service.metrics import Metrics
 from service.settings import Settings
 
@@ -18,10 +18,13 @@ class ServiceState:
     ready: bool = False
     streams: SlotLimiter = field(init=False)
     devices: SlotLimiter = field(init=False)
+    batches: BatchGate = field(init=False)
 
     def __post_init__(self) -> None:
         self.streams = SlotLimiter(self.settings.max_streams, "streams", self.metrics.active_streams)
         self.devices = SlotLimiter(self.settings.max_devices, "devices")
+        self.batches = BatchGate(self.settings.max_concurrent_batches, self.settings.batch_queue_s,
+                                 self.metrics.active_batches)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:

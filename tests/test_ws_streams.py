@@ -30,7 +30,7 @@ from service.app import create_app
 from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
 from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary
-from service.ws.server import uvicorn_ws_options
+from service.ws.server import uvicorn_options
 from sim_core.simulation import run
 
 STARTUP_S = 15.0
@@ -72,12 +72,11 @@ def _free_port() -> int:
 
 @contextmanager
 def live_server(settings: Settings) -> Iterator[LiveServer]:
-    """uvicorn serving create_app(settings) in a daemon thread, with the service's WebSocket
-    options (deflate on request only, max message size from the settings)."""
+    """uvicorn serving create_app(settings) in a daemon thread, with the options `imutwin serve`
+    uses (service.ws.server.uvicorn_options: the guarded HTTP protocol, WebSocket options)."""
     app = create_app(settings)
     port = _free_port()
-    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on",
-                            **uvicorn_ws_options(settings))
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, lifespan="on", **uvicorn_options(settings))
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()

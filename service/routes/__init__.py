@@ -10,10 +10,11 @@ _DESCRIPTIONS = {
     400: "Malformed JSON or an empty body",
     404: "Not found",
     406: "None of the media types in Accept can be produced",
+    408: "The request body did not arrive within the body timeout (the connection is closed)",
     413: "Too large (request body, or batch over the sample limit)",
     422: "Invalid scenario or parameter; `errors` names every bad field by JSON pointer",
     429: "Too many concurrent streams",
-    503: "Not ready",
+    503: "Not ready, or overloaded: no batch generation slot came free in time (with Retry-After)",
 }
 
 

@@ -36,7 +36,7 @@ _BODY = {
                 "and `scenario.sensor`: a ready sensor section so the simulator reproduces this chip. "
                 "Give dlpf_cfg and smplrt_div (the settings it was recorded with) to get pre-filter noise "
                 "for the chip chain; see docs/validation.md.",
-    responses=problem_responses(400, 413, 422),
+    responses=problem_responses(400, 408, 413, 422, 503),
     openapi_extra=_BODY,
 )
 async def analyze_recording_route(
@@ -52,8 +52,9 @@ async def analyze_recording_route(
     kind: Annotated[Kind, Query(description="auto, rest or multi_pose")] = "auto",
     source: Annotated[str, Query(max_length=200, description="a name for the recording, echoed")] = "upload",
 ) -> dict[str, Any]:
-    body = await read_body(request, state.settings.max_message_bytes)
+    body = await read_body(request, state.settings.max_message_bytes, timeout_s=state.settings.body_timeout_s)
     params = AnalyzeParams(fs_hz=fs_hz, units=units, fs_sel=fs_sel, afs_sel=afs_sel, dlpf_cfg=dlpf_cfg,
                            smplrt_div=smplrt_div, kind=kind, source=source)
-    return await anyio.to_thread.run_sync(analyze_body, body, request.headers.get("content-type", ""),
-                                          params)
+    async with state.batches.slot():
+        return await anyio.to_thread.run_sync(analyze_body, body, request.headers.get("content-type", ""),
+                                              params)

@@ -31,9 +31,10 @@ def validate_body(body: bytes, max_samples: int) -> ValidateResponse:
 @router.post(
     "/validate",
     summary="Validate a scenario: the normalised document, sample count, rates, expected noise",
-    responses=problem_responses(400, 413, 422),
+    responses=problem_responses(400, 408, 413, 422, 503),
     openapi_extra=SCENARIO_BODY,
 )
 async def validate_scenario(request: Request, state: State) -> ValidateResponse:
-    body = await read_body(request, state.settings.max_message_bytes)
-    return await anyio.to_thread.run_sync(validate_body, body, state.settings.max_samples_per_batch)
+    body = await read_body(request, state.settings.max_message_bytes, timeout_s=state.settings.body_timeout_s)
+    async with state.batches.slot():
+        return await anyio.to_thread.run_sync(validate_body, body, state.settings.max_samples_per_batch)

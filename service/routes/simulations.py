@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import Annotated, Any
 
 import anyio.to_thread
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
+from starlette.requests import ClientDisconnect
+from starlette.types import Receive, Scope, Send
 
-from service.batch import parse_and_prepare
+from service.batch import Batch, parse_and_prepare
 from service.formats import MEDIA_TYPES, Format
 from service.limits import read_body
 from service.negotiation import negotiate
@@ -48,7 +51,7 @@ _OK: dict[int | str, dict[str, Any]] = {
     description="Content negotiation by Accept (application/json, text/csv, application/x-ndjson, "
                 "application/x-npy) or the `format` query parameter, which wins.",
     response_class=StreamingResponse,
-    responses={**_OK, **problem_responses(400, 406, 413, 422)},
+    responses={**_OK, **problem_responses(400, 406, 408, 413, 422, 503)},
     openapi_extra=SCENARIO_BODY,
 )
 async def create_simulation(
@@ -57,9 +60,36 @@ async def create_simulation(
     format: Annotated[Format | None, Query(description="json, csv, ndjson or npy; overrides Accept")] = None,
 ) -> StreamingResponse:
     fmt = negotiate(format, request.headers.get("accept"))
-    body = await read_body(request, state.settings.max_message_bytes)
-    batch = await anyio.to_thread.run_sync(partial(
-        parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
-        max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc))
-    # A sync iterator: Starlette pulls each chunk in a worker thread (iterate_in_threadpool).
-    return StreamingResponse(batch.chunks, media_type=batch.media_type, headers=batch.headers(fmt))
+    body = await read_body(request, state.settings.max_message_bytes, timeout_s=state.settings.body_timeout_s)
+    await state.batches.acquire()  # held until the response ends (BatchResponse releases it)
+    try:
+        batch = await anyio.to_thread.run_sync(partial(
+            parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
+            max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc))
+    except BaseException:
+        state.batches.release()
+        raise
+    return BatchResponse(batch, fmt, on_end=state.batches.release)
+
+
+class BatchResponse(StreamingResponse):
+    """A batch streamed chunk by chunk (Starlette pulls the sync iterator in worker threads).
+
+    However the response ends - sent, the client gone (Starlette cancels the stream on
+    ``http.disconnect``), the connection aborted by the write timeout (service/http_guard.py),
+    the server stopping - the generation stops (its prefetch thread exits, its blocks are
+    dropped) and ``on_end`` runs once."""
+
+    def __init__(self, batch: Batch, fmt: Format, on_end: Callable[[], None]) -> None:
+        super().__init__(batch.chunks, media_type=batch.media_type, headers=batch.headers(fmt))
+        self.batch = batch
+        self._on_end = on_end
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        except ClientDisconnect:
+            pass  # ASGI 2.4 servers report a client gone mid-response so; /metrics counts it (499)
+        finally:
+            self.batch.close()
+            self._on_end()

@@ -1,4 +1,6 @@
-"""How uvicorn should run the WebSocket side: :func:`uvicorn_ws_options`.
+"""How uvicorn runs the service: :func:`uvicorn_options` (``imutwin serve`` and the tests'
+live servers both use it, so tests exercise what is served). The HTTP side is
+service/http_guard.py (timeouts, caps); the WebSocket side is here: :func:`uvicorn_ws_options`.
 
 Per-message deflate is off unless the client asks for it in the URL (``?deflate=1``).
 Browsers offer it on every connection, and compressing every small frame costs the server
@@ -16,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 from urllib.parse import parse_qs
 
+from service.http_guard import uvicorn_http_options
 from service.settings import Settings
 
 DEFLATE_PARAM = "deflate"
@@ -47,3 +50,8 @@ def uvicorn_ws_options(settings: Settings) -> dict[str, Any]:
     package; without it uvicorn serves no WebSocket at all)."""
     return {"ws": _protocol_class(), "ws_per_message_deflate": True,
             "ws_max_size": settings.max_message_bytes, "ws_ping_interval": 20.0, "ws_ping_timeout": 20.0}
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """Every keyword for ``uvicorn.run`` / ``uvicorn.Config`` but the app, host and port."""
+    return {**uvicorn_http_options(settings), **uvicorn_ws_options(settings)}
