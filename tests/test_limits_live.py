@@ -21,7 +21,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import anyio
@@ -50,6 +50,21 @@ def srv(request: pytest.FixtureRequest) -> Iterator[LiveServer]:
     """A server with the test's ``@pytest.mark.parametrize('srv', [settings(...)], indirect=True)``."""
     with live_server(request.param) as s:
         yield s
+
+
+@pytest.fixture
+def connect(srv: LiveServer) -> Iterator[Callable[..., socket.socket]]:
+    """Opens raw sockets to ``srv``; closes those still open before the server stops (a
+    failed test's stalled client must not hold up the next)."""
+    opened: list[socket.socket] = []
+
+    def open_(rcvbuf: int | None = None) -> socket.socket:
+        opened.append(raw(srv, rcvbuf))
+        return opened[-1]
+
+    yield open_
+    for s in opened:
+        s.close()
 
 
 def with_settings(**kw: Any) -> pytest.MarkDecorator:
@@ -185,10 +200,10 @@ def test_batch_gate_waits_then_refuses_and_hands_slots_over_in_order():
 # ---------------------------------------------------------------- defect 3: disconnects are not 500s
 
 @with_settings()
-def test_a_client_gone_mid_upload_is_a_499_not_a_500(srv, caplog):
+def test_a_client_gone_mid_upload_is_a_499_not_a_500(srv, connect, caplog):
     caplog.set_level("INFO", logger="imutwin")
     before = metric(srv, 'imutwin_http_requests_total{route="/v1/simulations",method="POST",status="499"}')
-    s = raw(srv)
+    s = connect()
     s.sendall(head("/v1/simulations", "POST", Content_Type="application/json", Content_Length="1000000")
               + b'{"version"')  # 10 bytes of the announced 1,000,000
     s.close()
@@ -203,10 +218,10 @@ def test_a_client_gone_mid_upload_is_a_499_not_a_500(srv, caplog):
 
 
 @with_settings()
-def test_a_client_gone_mid_download_is_a_499_and_stops_its_producer_at_once(srv, caplog):
+def test_a_client_gone_mid_download_is_a_499_and_stops_its_producer_at_once(srv, connect, caplog):
     caplog.set_level("INFO", logger="imutwin")
     before = prefetch_threads()
-    s = raw(srv, rcvbuf=4096)
+    s = connect(rcvbuf=4096)
     body = json.dumps(BIG_CSV).encode()
     s.sendall(head("/v1/simulations?format=csv", "POST", Content_Type="application/json",
                    Content_Length=str(len(body))) + body)
@@ -238,9 +253,9 @@ def wait_for_new_threads(before: set[threading.Thread]) -> set[threading.Thread]
 # ---------------------------------------------------------------- defect 4: a stalled reader is dropped
 
 @with_settings(write_timeout_s=1.0)
-def test_a_client_that_never_reads_is_dropped_after_the_write_timeout(srv):
+def test_a_client_that_never_reads_is_dropped_after_the_write_timeout(srv, connect):
     before = prefetch_threads()
-    s = raw(srv, rcvbuf=4096)
+    s = connect(rcvbuf=4096)
     body = json.dumps(BIG_CSV).encode()
     s.sendall(head("/v1/simulations?format=csv", "POST", Content_Type="application/json",
                    Content_Length=str(len(body))) + body)
@@ -261,9 +276,9 @@ def test_a_client_that_never_reads_is_dropped_after_the_write_timeout(srv):
 # ---------------------------------------------------------------- defect 5: timeouts and caps
 
 @with_settings(header_timeout_s=1.0)
-def test_half_sent_request_heads_are_all_closed_after_the_header_timeout(srv):
+def test_half_sent_request_heads_are_all_closed_after_the_header_timeout(srv, connect):
     n = 50
-    socks = [raw(srv) for _ in range(n)]
+    socks = [connect() for _ in range(n)]
     t0 = time.monotonic()
     for i, s in enumerate(socks):
         if i % 2:
@@ -283,8 +298,8 @@ def test_half_sent_request_heads_are_all_closed_after_the_header_timeout(srv):
 
 
 @with_settings(header_timeout_s=1.5)
-def test_a_head_dribbled_byte_by_byte_is_cut_off_too(srv):
-    s = raw(srv)
+def test_a_head_dribbled_byte_by_byte_is_cut_off_too(srv, connect):
+    s = connect()
     t0 = time.monotonic()
     closed = False
     for ch in b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: " + b"a" * 200:
@@ -301,8 +316,8 @@ def test_a_head_dribbled_byte_by_byte_is_cut_off_too(srv):
 
 
 @with_settings(header_timeout_s=1.0, keep_alive_timeout_s=1.0)
-def test_the_header_timeout_applies_to_each_request_on_a_kept_alive_connection(srv):
-    s = raw(srv)
+def test_the_header_timeout_applies_to_each_request_on_a_kept_alive_connection(srv, connect):
+    s = connect()
     s.sendall(head("/healthz"))
     s.settimeout(5.0)
     assert s.recv(65536).startswith(b"HTTP/1.1 200")
@@ -310,7 +325,7 @@ def test_the_header_timeout_applies_to_each_request_on_a_kept_alive_connection(s
     got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
     assert closed and status_of(got) == 408
     s.close()
-    s = raw(srv)  # and an idle kept-alive connection goes after keep_alive_timeout_s (uvicorn's)
+    s = connect()  # and an idle kept-alive connection goes after keep_alive_timeout_s (uvicorn's)
     s.sendall(head("/healthz"))
     got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
     assert closed and status_of(got) == 200
@@ -318,9 +333,9 @@ def test_the_header_timeout_applies_to_each_request_on_a_kept_alive_connection(s
 
 
 @with_settings(max_header_bytes=8192)
-def test_a_head_over_max_header_bytes_is_a_431(srv):
+def test_a_head_over_max_header_bytes_is_a_431(srv, connect):
     # 12 KiB: over the cap but under h11's own 16 KiB default, so only the cap can refuse it
-    s = raw(srv)
+    s = connect()
     s.sendall(head("/healthz", X_Pad="a" * 12 * 1024))
     got, closed = read_until_closed(s, within_s=SLACK_S)
     assert closed and status_of(got) == 431
@@ -332,8 +347,8 @@ def test_a_head_over_max_header_bytes_is_a_431(srv):
 
 
 @with_settings()  # the default cap, 16 KiB
-def test_a_100_kib_head_is_refused_by_default(srv):
-    s = raw(srv)
+def test_a_100_kib_head_is_refused_by_default(srv, connect):
+    s = connect()
     got = b""
     try:
         s.sendall(head("/healthz", X_Pad="a" * 100 * 1024))
@@ -345,8 +360,8 @@ def test_a_100_kib_head_is_refused_by_default(srv):
 
 
 @with_settings(body_timeout_s=1.0)
-def test_a_body_that_stops_coming_is_a_408_after_the_body_timeout(srv):
-    s = raw(srv)
+def test_a_body_that_stops_coming_is_a_408_after_the_body_timeout(srv, connect):
+    s = connect()
     t0 = time.monotonic()
     s.sendall(head("/v1/simulations", "POST", Content_Type="application/json", Content_Length="100")
               + b'{"version"')
@@ -360,10 +375,10 @@ def test_a_body_that_stops_coming_is_a_408_after_the_body_timeout(srv):
 
 
 @with_settings(max_connections=5, header_timeout_s=30.0)
-def test_a_request_past_max_connections_is_a_503_with_retry_after(srv):
-    idle = [raw(srv) for _ in range(5)]
+def test_a_request_past_max_connections_is_a_503_with_retry_after(srv, connect):
+    idle = [connect() for _ in range(5)]
     time.sleep(0.3)  # the server has accepted them
-    s = raw(srv)
+    s = connect()
     s.sendall(head("/healthz"))
     got, closed = read_until_closed(s, within_s=SLACK_S)
     assert closed and status_of(got) == 503
@@ -409,27 +424,27 @@ def test_serve_flags_reach_the_protocol_and_the_factory(tmp_path):
         [sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--log-level", "warning",
          "--header-timeout", "1", "--body-timeout", "1", "--max-header-bytes", "4096"],
         env=env, stdout=log, stderr=subprocess.STDOUT)
-    srv = LiveServer("127.0.0.1", port, None)  # type: ignore[arg-type]
+    live = LiveServer("127.0.0.1", port, None)  # type: ignore[arg-type]
     try:
         def ready() -> bool:
             assert proc.poll() is None, (tmp_path / "serve.log").read_text()
             try:
-                return httpx.get(f"{srv.http}/readyz", timeout=1.0).status_code == 200
+                return httpx.get(f"{live.http}/readyz", timeout=1.0).status_code == 200
             except httpx.TransportError:
                 return False
 
         wait_for(ready, within_s=30.0, step_s=0.1)
-        s = raw(srv)  # --header-timeout: the protocol
+        s = raw(live)  # --header-timeout: the protocol
         s.sendall(b"GET /healthz HTTP/1.1\r\n")
         got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
         assert closed and status_of(got) == 408
         s.close()
-        s = raw(srv)  # --max-header-bytes: the protocol
+        s = raw(live)  # --max-header-bytes: the protocol
         s.sendall(head("/healthz", X_Pad="a" * 6000))
         got, closed = read_until_closed(s, within_s=SLACK_S)
         assert closed and status_of(got) == 431
         s.close()
-        s = raw(srv)  # --body-timeout: the app, built by the factory from the environment
+        s = raw(live)  # --body-timeout: the app, built by the factory from the environment
         s.sendall(head("/v1/scenarios/validate", "POST", Content_Type="application/json",
                        Content_Length="50") + b"{")
         got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
