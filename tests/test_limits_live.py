@@ -171,6 +171,20 @@ def test_http_limits_come_from_the_settings():
     assert HttpLimits.from_settings(s) == HttpLimits(3.0, 4.0, 2048, 7)
 
 
+def test_every_serve_flag_sets_a_setting():
+    from service.cli import _ENV_FLAGS, build_parser
+
+    argv = ["serve", "--header-timeout", "2", "--body-timeout", "3", "--keep-alive-timeout", "4",
+            "--write-timeout", "5", "--max-connections", "6", "--max-header-bytes", "7000",
+            "--max-concurrent-batches", "8", "--batch-queue", "9"]
+    args = vars(build_parser().parse_args(argv))
+    given = {dest: args[dest] for dest in _ENV_FLAGS if args[dest] is not None}
+    assert len(given) == 8  # every flag above landed on its own dest
+    s = Settings(**given)  # each dest is a field, and the values pass its bounds
+    assert (s.header_timeout_s, s.max_connections, s.batch_queue_s) == (2.0, 6, 9.0)
+    assert all(env == "IMUTWIN_" + dest.upper() for dest, env in _ENV_FLAGS.items())
+
+
 def test_batch_gate_waits_then_refuses_and_hands_slots_over_in_order():
     async def main() -> None:
         gate = BatchGate(limit=1, wait_s=0.2)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
 
 import pytest
 
@@ -51,6 +52,43 @@ def test_prefetch_is_bounded_and_stops_on_close():
     assert len(produced) < 20
     with pytest.raises(StopIteration):
         next(p)
+
+
+def test_prefetch_close_drops_the_queued_items_and_ends_a_blocked_consumer():
+    class Block:  # stands for a block of samples: what must not stay referenced
+        pass
+
+    made: list[weakref.ref[Block]] = []
+    slow = threading.Event()
+
+    def gen():
+        for _ in range(3):
+            b = Block()
+            made.append(weakref.ref(b))
+            yield b
+            del b
+        slow.wait(10.0)  # the next block takes long...
+        yield Block()
+
+    p = Prefetch(gen(), depth=4)
+    deadline = time.monotonic() + 5.0
+    while len(made) < 3:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    got: list[object] = []
+    consumer = threading.Thread(target=lambda: got.extend(p))  # takes 3, then waits in get()
+    consumer.start()
+    time.sleep(0.2)
+    p.close()  # the client went away while the producer computes
+    slow.set()
+    consumer.join(timeout=5.0)
+    assert not consumer.is_alive(), "a consumer waiting for the next block was never woken"
+    deadline = time.monotonic() + 5.0
+    while p.running:
+        assert time.monotonic() < deadline, "the producer did not stop"
+        time.sleep(0.01)
+    got.clear()
+    assert all(r() is None for r in made)  # nothing queued stays alive
 
 
 def test_prefetch_depth_must_be_positive():
