@@ -61,6 +61,9 @@ class Prefetch(Generic[T]):
             self._put(_Failure(exc))
             return
         finally:
+            # the source (a simulation: its state and precomputed arrays) goes with the thread,
+            # not with whatever still refers to this object (a response in a reference cycle)
+            self._source = ()
             if self._stop.is_set():
                 self._drain()
                 self._queue.put_nowait(_END)  # a consumer blocked in get() ends too (just drained)
