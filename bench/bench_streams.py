@@ -178,7 +178,8 @@ def serve(impl: str, port: int) -> None:
     from service.settings import Settings
     from service.ws.server import uvicorn_ws_options
 
-    settings = Settings(max_streams=5000, max_stream_duration_s=3600.0, log_level="warning")
+    settings = Settings(max_streams=5000, max_streams_per_client=5000, max_stream_duration_s=3600.0,
+                        log_level="warning")
     app = create_app(settings) if impl == "engine" else baseline_app() if impl == "baseline" else floor_app()
     if os.environ.get("BENCH_GC_FREEZE"):  # try: everything built so far out of the collector's way
         import gc

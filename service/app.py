@@ -16,9 +16,20 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.cors import CORSMiddleware
 
+from service.auth import ApiKeyMiddleware, ApiKeys, cors_options
 from service.metrics import MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
-from service.routes import dashboard, devices, health, presets, recordings, scenarios, simulations, streams
+from service.routes import (
+    dashboard,
+    devices,
+    docs,
+    health,
+    presets,
+    recordings,
+    scenarios,
+    simulations,
+    streams,
+)
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
@@ -35,7 +46,7 @@ samples back as columnar JSON, CSV, NDJSON or NPY. Errors are RFC 9457 problem d
 """
 
 EXPOSED_HEADERS = ["X-Imutwin-Seed", "X-Imutwin-Model-Version", "X-Imutwin-Samples",
-                   "X-Imutwin-Output-Rate-Hz", "Content-Disposition"]
+                   "X-Imutwin-Output-Rate-Hz", "Content-Disposition", "Retry-After", "WWW-Authenticate"]
 
 
 def _problem(exc: ProblemError, request: Request) -> JSONResponse:
@@ -107,6 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("ignoring %s: not a setting (known: %s)", name,
                         ", ".join("IMUTWIN_" + k.upper() for k in Settings.model_fields))
     log.setLevel(logging.DEBUG if settings.log_level == "trace" else settings.log_level.upper())
+    keys = ApiKeys.from_settings(settings)  # reads IMUTWIN_API_KEYS_FILE now: a bad file fails startup
     state = ServiceState(settings=settings)
 
     @asynccontextmanager
@@ -118,19 +130,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             state.ready = False
 
-    app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan)
+    # docs_url/redoc_url off: FastAPI's pages load Swagger UI from a CDN; routes/docs.py serves ours
+    app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)
     app.state.imutwin = state
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
-              devices.router, dashboard.router, recordings.router):
+              devices.router, dashboard.router, recordings.router, docs.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     app.add_exception_handler(Exception, _on_internal)
+    # innermost first: keys are checked inside CORS (preflights need no key, and a 401 carries
+    # the CORS headers so a page can read it), everything inside the metrics
+    if keys is not None:
+        app.add_middleware(ApiKeyMiddleware, keys=keys)
     if settings.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
-                           allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
+        app.add_middleware(CORSMiddleware, **cors_options(settings.cors_origins),
+                           allow_methods=["GET", "POST"], allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
     app.add_middleware(MetricsMiddleware, metrics=state.metrics)
 
     def openapi() -> dict[str, Any]:

@@ -32,42 +32,66 @@ async def read_body(request: Request, max_bytes: int) -> bytes:
 
 
 class SlotLimiter:
-    """At most ``limit`` holders at once; one more is a 429 problem (not a queue)."""
+    """At most ``limit`` holders at once, and at most ``per_holder`` of them for any one
+    holder (a client: service.auth.client_id); one more is a 429 problem (not a queue).
+    ``what`` names the slots (``streams``, ``devices``) and the settings in the messages
+    (``IMUTWIN_MAX_STREAMS``, ``IMUTWIN_MAX_STREAMS_PER_CLIENT``)."""
 
-    def __init__(self, limit: int, what: str, gauge: Gauge | None = None) -> None:
+    def __init__(self, limit: int, what: str, gauge: Gauge | None = None,
+                 per_holder: int | None = None) -> None:
         self.limit = limit
+        self.per_holder = limit if per_holder is None else min(per_holder, limit)
         self.what = what
         self.gauge = gauge
         self._lock = threading.Lock()
         self._held = 0
+        self._by_holder: dict[str, int] = {}
 
     @property
     def held(self) -> int:
         with self._lock:
             return self._held
 
-    def acquire(self) -> None:
+    def held_by(self, holder: str) -> int:
+        with self._lock:
+            return self._by_holder.get(holder, 0)
+
+    def acquire(self, holder: str) -> None:
+        setting = f"IMUTWIN_MAX_{self.what.upper()}"
         with self._lock:
             if self._held >= self.limit:
                 raise ProblemError(429, f"too-many-{self.what}",
-                                   f"{self._held} {self.what} are open; this server allows {self.limit}",
+                                   f"{self._held} {self.what} are open; this server allows {self.limit} "
+                                   f"({setting})", headers={"Retry-After": "1"})
+            mine = self._by_holder.get(holder, 0)
+            if mine >= self.per_holder:
+                raise ProblemError(429, f"too-many-{self.what}",
+                                   f"this client ({holder}) has {mine} {self.what} open; this server "
+                                   f"allows {self.per_holder} per client ({setting}_PER_CLIENT), "
+                                   f"{self.limit} in all",
                                    headers={"Retry-After": "1"})
             self._held += 1
+            self._by_holder[holder] = mine + 1
         if self.gauge is not None:
             self.gauge.add(1)
 
-    def release(self) -> None:
+    def release(self, holder: str) -> None:
         with self._lock:
-            if self._held == 0:
-                raise RuntimeError(f"release without acquire ({self.what})")
+            mine = self._by_holder.get(holder, 0)
+            if mine == 0:
+                raise RuntimeError(f"release without acquire ({self.what}, {holder})")
             self._held -= 1
+            if mine == 1:
+                del self._by_holder[holder]  # no entry per client that ever connected
+            else:
+                self._by_holder[holder] = mine - 1
         if self.gauge is not None:
             self.gauge.add(-1)
 
     @contextmanager
-    def slot(self) -> Iterator[None]:
-        self.acquire()
+    def slot(self, holder: str) -> Iterator[None]:
+        self.acquire(holder)
         try:
             yield
         finally:
-            self.release()
+            self.release(holder)

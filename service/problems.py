@@ -34,6 +34,7 @@ PROBLEM_TYPES: dict[str, str] = {
     "too-many-streams": "Too many concurrent streams",
     "too-many-devices": "Too many concurrent device sessions",
     "origin-not-allowed": "The page's origin may not open this WebSocket",
+    "unauthorized": "A valid API key is required",
     "malformed-message": "A WebSocket message cannot be parsed",
     "invalid-message": "A WebSocket message is invalid",
     "invalid-options": "The stream options are invalid",

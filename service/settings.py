@@ -9,14 +9,29 @@ from __future__ import annotations
 
 import json
 import os
+import re
+from pathlib import Path
 from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 ENV_PREFIX = "IMUTWIN_"
 LogLevel = Literal["critical", "error", "warning", "info", "debug", "trace"]
+MIN_API_KEY_CHARS = 16
+# RFC 9110 token characters: what a Sec-WebSocket-Protocol entry (bearer.KEY) may hold
+API_KEY_RE = re.compile(r"[A-Za-z0-9!#$%&'*+.^_`|~-]{" + str(MIN_API_KEY_CHARS) + ",}")
+
+
+def _split_list(v: Any) -> Any:
+    """A list setting from the environment: a JSON list or comma-separated."""
+    if isinstance(v, str):
+        s = v.strip()
+        if s.startswith("["):
+            return json.loads(s)
+        return [o.strip() for o in s.split(",") if o.strip()]
+    return v
 
 
 class Settings(BaseSettings):
@@ -49,6 +64,51 @@ class Settings(BaseSettings):
        default_factory=list,
         description="origins allowed by CORS: a JSON list or comma-separated ('*' for any)")
     log_level: LogLevel = Field(default="info", description="uvicorn and service log level")
+    # -- who may call, and how much one client may hold (service/auth.py, docs/api.md "Limits and security")
+    api_keys: Annotated[list[SecretStr], NoDecode] = Field(
+        default_factory=list,
+        description="API keys a client may send (Authorization: Bearer, X-API-Key, or for WebSockets the "
+                    "subprotocol bearer.KEY or ?api_key=); a JSON list or comma-separated; none: no "
+                    "authentication")
+    api_keys_file: Path | None = Field(
+        default=None,
+        description="a file of SHA-256 hex digests of API keys, one per line (optionally name:digest; "
+                    "# comments); read at startup, together with api_keys")
+    max_streams_per_client: int | None = Field(
+        default=None, ge=1, le=10_000,
+        description="concurrent streams one client (API key, else peer address) may hold; "
+                    "default half of max_streams (at least 1); more is a 429")
+    max_devices_per_client: int | None = Field(
+        default=None, ge=1, le=10_000,
+        description="concurrent device sessions one client may hold; default half of max_devices "
+                    "(at least 1)")
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, v: Any) -> Any:
+        return _split_list(v)
+
+    @field_validator("api_keys")
+    @classmethod
+    def _check_keys(cls, v: list[SecretStr]) -> list[SecretStr]:
+        for i, key in enumerate(v):
+            if not API_KEY_RE.fullmatch(key.get_secret_value()):
+                # never echo the key itself
+                raise ValueError(f"API key #{i + 1} must be at least {MIN_API_KEY_CHARS} characters of "
+                                 "A-Z a-z 0-9 and !#$%&'*+-.^_`|~ (it travels in headers and a "
+                                 "WebSocket subprotocol); e.g. python -c \"import secrets; "
+                                 "print(secrets.token_urlsafe(32))\"")
+        return v
+
+    @property
+    def streams_per_client(self) -> int:
+        """The per-client stream limit in force (never above the total)."""
+        return min(self.max_streams, self.max_streams_per_client or max(1, self.max_streams // 2))
+
+    @property
+    def devices_per_client(self) -> int:
+        """The per-client device limit in force (never above the total)."""
+        return min(self.max_devices, self.max_devices_per_client or max(1, self.max_devices // 2))
 
     @field_validator("log_level", mode="before")
     @classmethod
@@ -58,22 +118,17 @@ class Settings(BaseSettings):
     @field_validator("cors_origins", mode="before")
     @classmethod
     def _split_origins(cls, v: Any) -> Any:
-        if isinstance(v, str):
-            s = v.strip()
-            if s.startswith("["):
-                return json.loads(s)
-            return [o.strip() for o in s.split(",") if o.strip()]
-        return v
+        return _split_list(v)
 
     @field_validator("cors_origins")
     @classmethod
     def _check_origins(cls, v: list[str]) -> list[str]:
         for origin in v:
-            if origin == "*":
+            if origin in ("*", "null"):  # 'null': opaque origins (file://, sandboxed iframes), by name only
                 continue
             parts = urlsplit(origin)
             if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
-                raise ValueError(f"CORS origin {origin!r} must be '*' or scheme://host[:port]")
+                raise ValueError(f"CORS origin {origin!r} must be '*', 'null' or scheme://host[:port]")
         return [o.rstrip("/") for o in v]
 
 

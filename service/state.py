@@ -20,8 +20,10 @@ class ServiceState:
     devices: SlotLimiter = field(init=False)
 
     def __post_init__(self) -> None:
-        self.streams = SlotLimiter(self.settings.max_streams, "streams", self.metrics.active_streams)
-        self.devices = SlotLimiter(self.settings.max_devices, "devices")
+        s = self.settings
+        self.streams = SlotLimiter(s.max_streams, "streams", self.metrics.active_streams,
+                                   per_holder=s.streams_per_client)
+        self.devices = SlotLimiter(s.max_devices, "devices", per_holder=s.devices_per_client)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:

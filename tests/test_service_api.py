@@ -360,11 +360,11 @@ def test_too_many_streams_is_429_with_retry_after():
 
     from service.state import ServiceState, get_state
 
-    app = create_app(Settings(max_streams=2))
+    app = create_app(Settings(max_streams=2, max_streams_per_client=2))
 
     @app.get("/probe")
     def probe(state: ServiceState = Depends(get_state)) -> dict[str, int]:  # noqa: B008
-        state.streams.acquire()
+        state.streams.acquire("probe")
         return {"held": state.streams.held}
 
     with TestClient(app) as c:
@@ -375,8 +375,8 @@ def test_too_many_streams_is_429_with_retry_after():
         assert r.status_code == 429 and r.headers["retry-after"] == "1"
         assert r.json()["type"] == "urn:imutwin:problem:too-many-streams"
         state = app.state.imutwin
-        state.streams.release()
-        state.streams.release()
+        state.streams.release("probe")
+        state.streams.release("probe")
         assert "imutwin_active_streams 0" in c.get("/metrics").text
 
 

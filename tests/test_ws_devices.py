@@ -24,8 +24,8 @@ from sim_core.chip.mpu6050_device import Mpu6050Device
 from tests.test_ws_streams import RECV_S, LiveServer, closed, live_server, open_ws
 
 PATH = "/v1/devices/mpu6050"
-SETTINGS = Settings(max_devices=2, max_device_session_s=30.0, max_stream_duration_s=150.0,
-                    log_level="warning")
+SETTINGS = Settings(max_devices=2, max_devices_per_client=2, max_device_session_s=30.0,
+                    max_stream_duration_s=150.0, log_level="warning")
 WHO_AM_I, PWR_MGMT_1, SMPLRT_DIV, CONFIG, GYRO_CONFIG, ACCEL_CONFIG = 0x75, 0x6B, 0x19, 0x1A, 0x1B, 0x1C
 FIFO_EN, USER_CTRL, FIFO_COUNTH, FIFO_R_W, ACCEL_XOUT_H = 0x23, 0x6A, 0x72, 0x74, 0x3B
 

@@ -94,8 +94,8 @@ def live_server(settings: Settings) -> Iterator[LiveServer]:
         assert not thread.is_alive(), "uvicorn did not stop"
 
 
-SETTINGS = Settings(max_streams=3, max_message_bytes=64 * 1024, max_stream_duration_s=600.0,
-                    log_level="warning")
+SETTINGS = Settings(max_streams=3, max_streams_per_client=3, max_message_bytes=64 * 1024,
+                    max_stream_duration_s=600.0, log_level="warning")
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ import orjson
 from fastapi import APIRouter
 from starlette.websockets import WebSocket
 
+from service.auth import client_id, subprotocol
 from service.batch import convert
 from service.metrics import Metrics
 from service.problems import FieldError, ProblemError
@@ -61,6 +62,7 @@ router = APIRouter(tags=["devices"])
 @router.websocket("/v1/devices/{chip}")
 async def device_socket(websocket: WebSocket, chip: str) -> None:
     state = get_state(websocket)
+    client = client_id(websocket)  # the per-client slot count: API key name, else peer address
     await websocket.receive()  # websocket.connect
     problem = None
     if chip not in CHIPS:
@@ -70,7 +72,7 @@ async def device_socket(websocket: WebSocket, chip: str) -> None:
     problem = problem or origin_problem(websocket, state.settings)
     if problem is None:
         try:
-            state.devices.acquire()
+            state.devices.acquire(client)
         except ProblemError as exc:
             problem = exc
     if problem is not None:
@@ -78,11 +80,11 @@ async def device_socket(websocket: WebSocket, chip: str) -> None:
         return
     state.metrics.active_devices.add(1)
     try:
-        await websocket.accept()
+        await websocket.accept(subprotocol=subprotocol(websocket))
         await serve_device(websocket, chip, state.settings, state.metrics)
     finally:
         state.metrics.active_devices.add(-1)
-        state.devices.release()
+        state.devices.release(client)
 
 
 async def serve_device(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from starlette.websockets import WebSocket
 
+from service.auth import client_id, subprotocol
 from service.problems import ProblemError
 from service.state import get_state
 from service.ws.common import origin_problem, refuse
@@ -18,19 +19,20 @@ router = APIRouter(tags=["streams"])
 @router.websocket("/v1/streams")
 async def stream_socket(websocket: WebSocket) -> None:
     state = get_state(websocket)
+    client = client_id(websocket)  # the per-client slot count: API key name, else peer address
     engine: StreamEngine = websocket.app.state.stream_engine
     await websocket.receive()  # websocket.connect: the handshake request, not yet answered
     problem = origin_problem(websocket, state.settings)
     if problem is None:
         try:
-            state.streams.acquire()
+            state.streams.acquire(client)
         except ProblemError as exc:
             problem = exc
     if problem is not None:
         await refuse(websocket, problem)
         return
     try:
-        await websocket.accept()
+        await websocket.accept(subprotocol=subprotocol(websocket))
         await serve_stream(websocket, state.settings, state.metrics, engine)
     finally:
-        state.streams.release()
+        state.streams.release(client)

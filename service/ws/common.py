@@ -15,7 +15,6 @@ import asyncio
 import logging
 from collections.abc import Awaitable, Callable
 from typing import Any
-from urllib.parse import urlsplit
 
 import anyio
 import orjson
@@ -23,6 +22,7 @@ from starlette import status
 from starlette.responses import JSONResponse
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
+from service.auth import origin_allowed
 from service.convert import parse_json
 from service.problems import PROBLEM_JSON, ProblemError
 from service.settings import Settings
@@ -65,21 +65,20 @@ def close_reason(text: str) -> str:
 
 
 def origin_problem(websocket: WebSocket, settings: Settings) -> ProblemError | None:
-    """Browsers send ``Origin``; a page may connect if it is the service's own origin or one
-    of ``cors_origins`` (``*``: any). Clients without ``Origin`` (not browsers) may connect."""
+    """Browsers send ``Origin``; a page may connect when CORS would let it read an HTTP
+    response (service.auth.origin_allowed: its own origin, a listed one, any real origin for
+    ``*``; ``null`` only by name). Clients without ``Origin`` (not browsers) may connect."""
     origin = websocket.headers.get("origin")
     if origin is None:
         return None
     allowed = settings.cors_origins
-    if "*" in allowed or origin.rstrip("/") in allowed:
+    if origin_allowed(origin, websocket.headers.get("host", ""), allowed):
         return None
-    host = websocket.headers.get("host", "")
-    if origin != "null" and urlsplit(origin).netloc == host:
-        return None
+    null = " ('*' does not cover 'null': list it by name)" if origin == "null" and "*" in allowed else ""
     return ProblemError(403, "origin-not-allowed",
-                        f"pages from {origin} may not connect; allowed: the service's own origin"
+                        f"pages from {origin[:100]} may not connect; allowed: the service's own origin"
                         + (f" and {', '.join(allowed)}" if allowed else "")
-                        + " (setting IMUTWIN_CORS_ORIGINS)")
+                        + f" (setting IMUTWIN_CORS_ORIGINS){null}")
 
 
 async def refuse(websocket: WebSocket, problem: ProblemError) -> None:
