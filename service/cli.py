@@ -40,7 +40,9 @@ def _settings_error(exc: ValidationError) -> int:
     print("imutwin: bad setting(s):", file=sys.stderr)
     for err in exc.errors(include_url=False):
         name = "IMUTWIN_" + ".".join(str(x) for x in err["loc"]).upper()
-        print(f"  {name}: {err['msg']} (got {err.get('input')!r})", file=sys.stderr)
+        secret = name.startswith("IMUTWIN_API_KEYS")  # never echo a key
+        got = "" if secret else f" (got {err.get('input')!r})"
+        print(f"  {name}: {err['msg']}{got}", file=sys.stderr)
     return 2
 
 
@@ -54,6 +56,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
         settings = Settings(**flags)  # fail loudly here, before uvicorn starts
     except ValidationError as exc:
         return _settings_error(exc)
+    from service.auth import ApiKeys, exposure_warning
+
+    try:
+        keys = ApiKeys.from_settings(settings)  # a bad key file stops here too, not inside uvicorn
+    except (OSError, ValueError) as exc:
+        print(f"imutwin: bad setting: {exc}", file=sys.stderr)
+        return 2
+    warning = exposure_warning(settings, keys)
+    if warning is not None:
+        print(warning, file=sys.stderr)
     for attr, value in flags.items():  # the factory (uvicorn --factory) reads the environment
         os.environ[_ENV_FLAGS[attr]] = str(value)
     import gc
