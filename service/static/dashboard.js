@@ -225,9 +225,23 @@ function el(tag, attrs = {}, ...children) {
 
 // -------------------------------------------------------------------------- API and status
 
+// An API key, only for a server that requires one (docs/api.md, "Limits and security"): typed
+// into the header field, kept in this tab's sessionStorage (shared with /docs), sent as
+// Authorization: Bearer, and on the WebSocket as the subprotocol bearer.KEY next to imutwin.v1.
+const KEY_STORAGE = "imutwin.api_key";
+
+function apiKey() {
+  try { return sessionStorage.getItem(KEY_STORAGE) || ""; } catch (e) { return ""; }
+}
+
+function withKey(headers = {}) {
+  const key = apiKey();
+  return key ? {...headers, Authorization: "Bearer " + key} : headers;
+}
+
 async function api(path, body) {
-  const init = body === undefined ? {}
-    : {method: "POST", headers: {"Content-Type": "application/json"}, body};
+  const init = body === undefined ? {headers: withKey()}
+    : {method: "POST", headers: withKey({"Content-Type": "application/json"}), body};
   const r = await fetch(path, init);
   const type = r.headers.get("content-type") || "";
   let data = type.includes("json") ? await r.json() : await r.text();
@@ -499,7 +513,7 @@ async function downloadCsv() {
   if (editor.parse() === null) return;
   status("simulating for download…");
   const r = await fetch("v1/simulations?format=csv", {method: "POST", body: editor.text,
-                                                       headers: {"Content-Type": "application/json"}});
+                                                       headers: withKey({"Content-Type": "application/json"})});
   if (!r.ok) { showProblem(await r.json()); return; }
   const name = (JSON.parse(editor.text).name || "imutwin").replace(/[^\w.-]+/g, "-").slice(0, 60);
   const a = el("a", {href: URL.createObjectURL(await r.blob()), download: `${name}.csv`});
@@ -540,7 +554,8 @@ async function startStream() {
   imutwin.lastStart = {type: "start", scenario: doc, options};
   const url = new URL("v1/streams", location.href);
   url.protocol = url.protocol === "https:" ? "wss:" : "ws:";
-  const ws = new WebSocket(url);
+  const key = apiKey();
+  const ws = key ? new WebSocket(url, ["imutwin.v1", "bearer." + key]) : new WebSocket(url);
   live = {ws, frames: 0, samples: 0, gaps: 0, pausedTotalS: 0, t0: 0, rate: 0, speed, lateMs: 0,
           lateMaxMs: 0, names: [], cols: {}, dirty: false};
   imutwin.stream = live;
@@ -698,9 +713,24 @@ async function init() {
   $("stream-pause").addEventListener("click", () => control("pause"));
   $("stream-resume").addEventListener("click", () => control("resume"));
   $("stream-stop").addEventListener("click", () => control("stop"));
+  const keyInput = $("api-key");
+  keyInput.value = apiKey();
+  keyInput.addEventListener("change", busy(async () => {
+    try { sessionStorage.setItem(KEY_STORAGE, keyInput.value.trim()); } catch (e) { /* storage off */ }
+    if (!$("preset").dataset.loaded) await loadPresets();
+  }));
   streamButtons("idle");
+  await loadPresets();
+  await busy(() => loadExample(DEFAULT_EXAMPLE))();
+}
+
+async function loadPresets() {
   try {
     const [ready, presets] = await Promise.all([api("readyz"), api("v1/presets")]);
+    if (presets.status === 401) {  // a server with API keys: the page itself is open, the API is not
+      status(`${presets.body.detail || "this server needs an API key"}: enter it in the API key field`);
+      return;
+    }
     imutwin.presets = presets.body.presets;
     for (const p of imutwin.presets) {
       $("preset").append(el("option", {value: p.name}, `${p.name}: ${p.title}`));
@@ -710,7 +740,6 @@ async function init() {
   } catch (e) {
     status(`cannot reach the service: ${e.message}`);
   }
-  await busy(() => loadExample(DEFAULT_EXAMPLE))();
 }
 
 document.addEventListener("DOMContentLoaded", init);
