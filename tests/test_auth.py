@@ -303,3 +303,32 @@ def test_one_client_cannot_take_every_slot(live, path, kind):
     assert gauge(live, metric, 0) == 0
     with open_ws(live, path, **a):  # A's slots are free again
         pass
+
+
+def test_the_dashboard_in_a_browser_sends_the_key_it_is_given(live):
+    """Chromium against the keyed server: the page loads, says it needs a key, and once one is
+    typed in, the presets load and a stream runs (a browser accepts the imutwin.v1 answer)."""
+    from tests.test_dashboard import CHROMIUM, CHROMIUM_ARGS, _browser_or_skip
+
+    sync_playwright = _browser_or_skip()
+    errors: list[str] = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
+        try:
+            page = browser.new_page()
+            page.set_default_timeout(10_000)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"{live.http}/dashboard")
+            page.wait_for_function("() => document.getElementById('status-text').textContent"
+                                   ".includes('API key')")
+            page.fill("#api-key", KEY_B)
+            page.dispatch_event("#api-key", "change")
+            page.wait_for_function("() => Number(document.getElementById('preset').dataset.loaded) > 0")
+            page.click("#stream-start")
+            page.wait_for_function("() => Number(document.getElementById('stream-frames').textContent) >= 3")
+            protocol = page.evaluate("() => window.imutwin.stream.ws.protocol")
+            page.click("#stream-stop")
+        finally:
+            browser.close()
+    assert protocol == "imutwin.v1"
+    assert errors == []
