@@ -2,7 +2,21 @@
 #   docker build -t imutwin .
 #   docker run --rm -p 8000:8000 imutwin
 # Settings come from IMUTWIN_* variables (docs/api.md), e.g. -e IMUTWIN_MAX_STREAMS=16.
-FROM python:3.11-slim
+#
+# API keys: the image listens on 0.0.0.0, so anyone who can reach the port can use it unless
+# keys are set (`imutwin serve` warns at startup without them). Either pass keys
+#   docker run -e IMUTWIN_API_KEYS="$(cat my.key)" -p 8000:8000 imutwin
+# or, better (no key in `docker inspect`), mount a file of their SHA-256 digests
+#   printf 'rig-3:%s\n' "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" > keys.txt
+#   docker run -v "$PWD/keys.txt:/run/imutwin/keys.txt:ro" -e IMUTWIN_API_KEYS_FILE=/run/imutwin/keys.txt ...
+# Clients send `Authorization: Bearer KEY` (docs/api.md, "Limits and security").
+
+# The base image by digest, not only by tag (the tag moves with every upstream rebuild): the
+# multi-arch manifest list of python:3.11-slim (linux/amd64, linux/arm64) as resolved on
+# 2026-08-16 with `docker buildx imagetools inspect python:3.11-slim` and published with that
+# command in public projects' build notes. To update: run that command, put the
+# "Digest:" line's value here, rebuild and run the tests in the image.
+FROM python:3.11-slim@sha256:a630a63cdb314e2d138a2fca3e375e319e8568346ffafac5b980f888630ac4f1
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -12,10 +26,15 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /app
 
 # Build context is filtered by .dockerignore: the package sources and their data only.
+# Dependencies first, every file checked against requirements.lock's hashes (make lock; the
+# tests fail when it and pyproject.toml disagree), the build backend included; then the package
+# itself with nothing more fetched.
+COPY requirements.lock ./
+RUN pip install --require-hashes -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY sim_core ./sim_core
 COPY service ./service
-RUN pip install . \
+RUN pip install --no-deps --no-build-isolation . \
     && useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin imutwin
 
 USER imutwin
