@@ -9,12 +9,17 @@ info:
     described by the same document a `POST /v1/simulations` takes). The operations below are
     the server's: `receive` is a message the client sends, `send` one the server sends.
 
-    **Handshake.** Before the upgrade the server checks the path, the `Origin` (browsers: the
-    service's own origin, or one listed in `IMUTWIN_CORS_ORIGINS`; `*` for any) and a free slot
-    (`IMUTWIN_MAX_STREAMS`, `IMUTWIN_MAX_DEVICES`). A refusal is an HTTP response with an
-    RFC 9457 problem body (`application/problem+json`): 403 `origin-not-allowed`, 404
-    `not-found`, 429 `too-many-streams` with `Retry-After: 1` (also for devices). Browsers do
-    not show the body of a refused handshake: the connection just fails (close code 1006).
+    **Handshake.** Before the upgrade the server checks the path, the API key (only when the
+    server has keys: `Authorization: Bearer KEY`, `X-API-Key: KEY`, the subprotocols
+    `imutwin.v1` and `bearer.KEY` - the server then answers `imutwin.v1` - or `?api_key=KEY`),
+    the `Origin` (browsers: the CORS rule of the REST side - the service's own origin, one
+    listed in `IMUTWIN_CORS_ORIGINS`, any real origin for `*`; `null` only when listed) and a
+    free slot (`IMUTWIN_MAX_STREAMS`, `IMUTWIN_MAX_DEVICES`, and per client
+    `IMUTWIN_MAX_STREAMS_PER_CLIENT`, `IMUTWIN_MAX_DEVICES_PER_CLIENT`). A refusal is an HTTP
+    response with an RFC 9457 problem body (`application/problem+json`): 401 `unauthorized`
+    (with `WWW-Authenticate: Bearer`), 403 `origin-not-allowed`, 404 `not-found`, 429
+    `too-many-streams` with `Retry-After: 1` (also for devices). Browsers do not show the body
+    of a refused handshake: the connection just fails (close code 1006).
 
     **Per-message deflate** is off unless the URL asks for it with `?deflate=1` (browsers offer
     it on every connection; compressing every frame costs the server more than sending it).
