@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.cors import CORSMiddleware
 
-from service.auth import ApiKeyMiddleware, ApiKeys, cors_options
+from service.auth import ApiKeyMiddleware, ApiKeys, cors_options, redact_keys_in_logs
 from service.metrics import MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
 from service.routes import (
@@ -146,6 +146,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the CORS headers so a page can read it), everything inside the metrics
     if keys is not None:
         app.add_middleware(ApiKeyMiddleware, keys=keys)
+        redact_keys_in_logs()  # ?api_key= must not end up in uvicorn's log lines
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, **cors_options(settings.cors_origins),
                            allow_methods=["GET", "POST"], allow_headers=["*"], expose_headers=EXPOSED_HEADERS)

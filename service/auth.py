@@ -10,8 +10,9 @@ by :func:`hmac.compare_digest`. A client sends its key as
 * for browser WebSockets, which cannot set headers: the subprotocol list
   ``["imutwin.v1", "bearer.KEY"]`` (the server answers ``imutwin.v1``; a browser aborts a
   handshake whose answer names none of its offers), or the query parameter ``?api_key=KEY``
-  (query strings end up in access logs, proxies' logs and browser history; the subprotocol
-  header is not logged by default, so prefer it).
+  (query strings end up in proxies' logs and browser history - this server's own uvicorn
+  log lines have the value replaced by ``REDACTED`` - while the subprotocol header is not
+  logged by default, so prefer it).
 
 A request without a valid key is a 401 ``unauthorized`` problem with ``WWW-Authenticate:
 Bearer`` (RFC 6750 section 3; a wrong key adds ``error="invalid_token"``); a WebSocket is
@@ -33,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import ipaddress
+import logging
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -58,6 +60,10 @@ OPEN_PREFIXES = ("/dashboard/", "/docs/")
 # '*' in IMUTWIN_CORS_ORIGINS: any real origin, scheme://host[:port] (so not 'null')
 ANY_REAL_ORIGIN = r"[A-Za-z][A-Za-z0-9+.-]*://[^/\s]+"
 _HEX_DIGEST = re.compile(r"[0-9a-f]{64}")
+_QUERY_KEY = re.compile(r"(?<=[?&]" + QUERY_PARAMETER + r"=)[^&\s\"]+")
+# uvicorn logs every handshake with its query string ("uvicorn.error": 'WebSocket /v1/streams?...')
+# and every HTTP request line ("uvicorn.access")
+LOGGERS_WITH_URLS = ("uvicorn.access", "uvicorn.error")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,6 +223,30 @@ class ApiKeyMiddleware:
         response = JSONResponse(problem.body(instance=scope["path"]), status_code=401,
                                 media_type=PROBLEM_JSON, headers=problem.headers)
         await response(scope, receive, send)
+
+
+class RedactQueryKeys(logging.Filter):
+    """Replaces the value of ``api_key=`` in a log record's message and arguments with
+    ``REDACTED``: uvicorn logs request paths with their query strings."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
+        return True
+
+
+def redact(text: str) -> str:
+    return _QUERY_KEY.sub("REDACTED", text)
+
+
+def redact_keys_in_logs() -> None:
+    """Install :class:`RedactQueryKeys` on uvicorn's loggers (once per process)."""
+    for name in LOGGERS_WITH_URLS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactQueryKeys) for f in logger.filters):
+            logger.addFilter(RedactQueryKeys())
 
 
 def subprotocol(websocket: WebSocket) -> str | None:

@@ -332,3 +332,16 @@ def test_the_dashboard_in_a_browser_sends_the_key_it_is_given(live):
             browser.close()
     assert protocol == "imutwin.v1"
     assert errors == []
+
+
+def test_query_keys_are_redacted_in_uvicorn_log_lines(caplog):
+    """uvicorn logs a handshake's path with its query string; a keyed app redacts the key."""
+    import logging
+
+    create_app(Settings(api_keys=[KEY_A], log_level="warning"))
+    logger = logging.getLogger("uvicorn.error")
+    with caplog.at_level(logging.INFO, logger="uvicorn.error"):
+        logger.info('%s - "WebSocket %s" [accepted]', "127.0.0.1:5000",
+                    f"/v1/streams?deflate=1&api_key={KEY_A}&x=1")
+    text = caplog.text
+    assert KEY_A not in text and "api_key=REDACTED&x=1" in text and "deflate=1" in text
