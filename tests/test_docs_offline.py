@@ -118,10 +118,15 @@ def test_swagger_ui_draws_the_operations_with_only_loopback_reachable(srv):
             page.wait_for_selector(".opblock", timeout=20_000)
             summaries = page.locator(".opblock-summary-path").all_inner_texts()
             title = page.locator(".info .title").inner_text()
+            # the key typed into the page goes with every "Try it out" request (servers with keys)
+            page.fill("#api-key", "typed-key-0123456789abcdef")
+            page.dispatch_event("#api-key", "change")
+            sent = page.evaluate("() => window.ui.getConfigs().requestInterceptor({headers: {}}).headers")
         finally:
             browser.close()
     assert "imutwin" in title
     for path in ("/v1/simulations", "/v1/scenarios/validate", "/v1/presets/{name}", "/healthz"):
         assert any(path in s.replace("\u200b", "") for s in summaries), (path, summaries)
+    assert sent == {"Authorization": "Bearer typed-key-0123456789abcdef"}
     assert elsewhere == []
     assert problems == []
