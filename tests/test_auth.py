@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -207,10 +208,13 @@ def test_serve_on_every_interface_without_keys_warns():
     port = str(_free_port())
     argv = [sys.executable, "-m", "service.cli", "serve", "--host", "0.0.0.0", "--port", port]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    guard = threading.Timer(120, proc.kill)  # a server that printed nothing must not hang the test
+    guard.start()
     try:
         assert proc.stderr is not None
         line = proc.stderr.readline()  # the first line on stderr
     finally:
+        guard.cancel()
         proc.kill()
         proc.wait(timeout=30)
         if proc.stderr is not None:
