@@ -21,10 +21,11 @@ class ServiceState:
     batches: BatchGate = field(init=False)
 
     def __post_init__(self) -> None:
-        self.streams = SlotLimiter(self.settings.max_streams, "streams", self.metrics.active_streams)
-        self.devices = SlotLimiter(self.settings.max_devices, "devices")
-        self.batches = BatchGate(self.settings.max_concurrent_batches, self.settings.batch_queue_s,
-                                 self.metrics.active_batches)
+        s = self.settings
+        self.streams = SlotLimiter(s.max_streams, "streams", self.metrics.active_streams,
+                                   per_holder=s.streams_per_client)
+        self.devices = SlotLimiter(s.max_devices, "devices", per_holder=s.devices_per_client)
+        self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:
