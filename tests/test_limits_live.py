@@ -245,7 +245,8 @@ def test_a_client_gone_mid_download_is_a_499_and_stops_its_producer_at_once(srv,
     assert all(t.is_alive() for t in ours), "the batch ended on its own: make it bigger"
     s.close()  # unread data: the kernel resets the connection
     took = wait_for(lambda: not any(t.is_alive() for t in ours), within_s=SLACK_S)
-    # One block's work (tens of ms) plus the producer's 0.1 s poll; seen 0.1-0.3 s here.
+    # One block's work (tens of ms) plus the producer's 0.1 s poll; measured 0.05 s (the first
+    # check) on a quiet run; 2 s leaves room for a loaded machine, "never" (GC or 600 s) fails.
     assert took < 2.0, took
     wait_for(lambda: metric(srv, 'imutwin_http_client_disconnects_total{phase="response"}') == 1, SLACK_S)
     assert metric(srv, 'imutwin_http_requests_total{route="/v1/simulations",method="POST",status="499"}') == 1
