@@ -48,6 +48,17 @@ class ConvertedScenario(NamedTuple):
 
 # --------------------------------------------------------------------------- parsing
 
+MAX_JSON_DEPTH = 64  # a scenario nests about 8 deep; deeper is not a document of ours
+# a string, or an unterminated one to the end (possessive: one linear pass, no retries)
+_STRING = re.compile(rb'"(?:[^"\\]++|\\.)*+(?:"|\\?\Z)', re.DOTALL)
+_BRACKET_STEP = np.zeros(256, dtype=np.int8)
+_BRACKET_STEP[[0x5B, 0x7B]] = 1  # [ {
+_BRACKET_STEP[[0x5D, 0x7D]] = -1  # ] }
+_DEPTH_SLICE = 1 << 20
+_SURROGATE_ESCAPE = re.compile(r"(\\+)u([dD][89a-fA-F][0-9a-fA-F]{2})")
+_BOM = b"\xef\xbb\xbf"
+
+
 def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in pairs:
@@ -57,34 +68,93 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _malformed(detail: str) -> ProblemError:
+    return ProblemError(400, "malformed-json", detail)
+
+
+def json_depth(raw: bytes) -> int:
+    """How deep the arrays and objects of the JSON text ``raw`` nest (strings skipped).
+    Counted without recursion and in slices, so a 100,000-deep body costs a linear scan, not
+    a stack, nor four bytes per byte of body."""
+    code = np.frombuffer(_STRING.sub(b'""', raw), dtype=np.uint8)
+    deepest = level = 0
+    for i in range(0, code.size, _DEPTH_SLICE):
+        run = np.cumsum(_BRACKET_STEP[code[i:i + _DEPTH_SLICE]], dtype=np.int32) + level
+        deepest = max(deepest, int(run.max(initial=0)))
+        level = int(run[-1])
+    return deepest
+
+
+def _lone_surrogate(text: str) -> str | None:
+    """The first ``\\uD800``-``\\uDFFF`` escape that is not half of a pair (JSON text may
+    not encode one: RFC 8259 section 8.2), or None."""
+    pending: int | None = None  # the end of a high surrogate escape waiting for its low half
+    for m in _SURROGATE_ESCAPE.finditer(text):
+        if len(m.group(1)) % 2 == 0:
+            continue  # an escaped backslash followed by 'u...': not an escape
+        low = m.group(2)[1].lower() in "cdef"
+        if pending is not None:
+            if low and m.start() == pending:
+                pending = None
+                continue
+            return text[pending - 6:pending]
+        if low:
+            return m.group(0)[-6:]
+        pending = m.end()
+    return None if pending is None else text[pending - 6:pending]
+
+
 def parse_json(body: bytes | str) -> Any:
-    """Parse a request body; malformed JSON (or a repeated member) is a 400 problem.
+    """Parse a request body once, to Python objects; malformed JSON is a 400 problem.
 
-    NaN and Infinity tokens are let through here so that validation can reject them with
-    the pointer of the field they were sent for.
+    Malformed: not UTF-8 (a BOM, UTF-16 or invalid bytes included: RFC 8259 section 8.1),
+    a lone surrogate escape, nesting deeper than ``MAX_JSON_DEPTH``, a member repeated in
+    one object, or not JSON at all. NaN and Infinity tokens are let through here so that
+    validation can reject them with the pointer of the field they were sent for.
     """
+    if isinstance(body, str):
+        raw = body.encode("utf-8", errors="surrogatepass")
+        text = body
+    else:
+        raw = body
+        if raw.startswith(_BOM):
+            raise _malformed("the body starts with a byte order mark; send UTF-8 without one")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            hint = " (UTF-16?)" if b"\x00" in raw[:4] else ""
+            raise _malformed(f"the body is not UTF-8{hint}: {exc.reason} at byte {exc.start}") from None
+    if not text.strip():
+        raise _malformed("the JSON text is empty")
+    if "\\u" in text and (lone := _lone_surrogate(text)) is not None:
+        raise _malformed(f"the string escape {lone} is a lone surrogate (not a character)")
+    # fewer openings than the limit cannot nest deeper (and skip the scan)
+    if raw.count(b"[") + raw.count(b"{") > MAX_JSON_DEPTH and (depth := json_depth(raw)) > MAX_JSON_DEPTH:
+        raise _malformed(f"arrays and objects nest {depth} deep; at most {MAX_JSON_DEPTH} here")
     try:
-        return json.loads(body, object_pairs_hook=_no_duplicates)
+        return json.loads(text, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as exc:
-        raise ProblemError(400, "malformed-json",
-                           f"line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    except UnicodeDecodeError as exc:
-        raise ProblemError(400, "malformed-json", f"the body is not UTF-8: {exc.reason}") from None
+        raise _malformed(f"line {exc.lineno} column {exc.colno}: {exc.msg}") from None
     except (ValueError, RecursionError) as exc:
-        raise ProblemError(400, "malformed-json", str(exc)) from None
+        raise _malformed(str(exc)) from None
 
 
-def parse_scenario(body: bytes | str) -> Scenario:
-    """Raw JSON to a validated scenario document, or a ProblemError (400/422)."""
-    document = parse_json(body)
+def validate_scenario(document: Any) -> Scenario:
+    """A parsed JSON document (Python objects) validated as a scenario, or a 422 problem."""
     if not isinstance(document, dict):
         raise ProblemError(422, "invalid-scenario", "the scenario must be a JSON object",
                            [FieldError(detail="the scenario must be a JSON object", pointer="",
                                        code="model_type")])
     try:
-        return Scenario.model_validate_json(body)
+        return Scenario.model_validate(document)
     except ValidationError as exc:
         raise validation_problem(exc, document) from None
+
+
+def parse_scenario(body: bytes | str) -> Scenario:
+    """Raw JSON to a validated scenario document, or a ProblemError (400/422); the body is
+    parsed once (to Python objects, then validated)."""
+    return validate_scenario(parse_json(body))
 
 
 # ---------------------------------------------------------------------- conversion

@@ -283,7 +283,7 @@ BAD: list[tuple[str, dict[str, Any], str, str]] = [
      "/motion/attitude/roll/segments/0/frequency_hz", "greater_than"),
     ("zero rate limit", _with("/motion/attitude", {"type": "euler_profile", "pitch": {"segments": [
         {"type": "ramp_to", "target_deg": 1.0, "rate_limit_dps": 0.0}]}}),
-     "/motion/attitude/pitch/segments/0/rate_limit_dps", "greater_than"),
+     "/motion/attitude/pitch/segments/0/rate_limit_dps", "greater_than_equal"),  # at least MIN_SLOPE_LIMIT (issue 9),
     ("vibration axis", _with("/motion/linear", {"type": "accel_profile", "vibration": [
         {"axis": "w", "amplitude_m_s2": 1.0, "frequency_hz": 5.0}]}), "/motion/linear/vibration/0/axis",
      "literal_error"),

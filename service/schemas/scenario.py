@@ -34,12 +34,30 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
-Positive = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+# Every number is bounded, so that what the schema allows the core simulates (issue 9): a
+# magnitude of at most MAX_MAGNITUDE (in the field's own unit) keeps every product the
+# simulation forms (rate^2 x lever arm, nonlinearity x rate^2, noise density x sqrt(rate),
+# ramp distance / slope) many decades below the float64 overflow at 1.8e308, and the
+# smallest slope limits and correlation times keep 1 / x and the degree-to-radian factor
+# away from underflow to 0 and from unbounded work (one flicker term per decade of tau).
+MAX_MAGNITUDE = 1e12
+MIN_SLOPE_LIMIT = 1e-12  # a ramp slower than this moves < 1e-4 units in the longest run (1e8 s)
+MIN_TAU_S, MAX_TAU_S = 1e-6, 1e9  # correlation times: a microsecond (< 1 / 1e5 Hz) to 30 years
+
+Num = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE)]
+NonNeg = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE)]
+SlopeLimit = Annotated[float, Field(ge=MIN_SLOPE_LIMIT, le=MAX_MAGNITUDE)]
+Tau = Annotated[float, Field(ge=MIN_TAU_S, le=MAX_TAU_S)]
 Duration = Annotated[float, Field(gt=0, le=1e8, description="seconds, > 0")]
 Frequency = Annotated[float, Field(gt=0, le=1e5, description="Hz, > 0")]
-Vec3 = tuple[float, float, float]
-NonNeg3 = tuple[NonNeg, NonNeg, NonNeg]
+TimeS = Annotated[float, Field(ge=-1e9, le=1e9)]  # a recorded time stamp, s
+# A JSON array for a fixed-length tuple (strict=False on the tuple only: its items stay
+# strict), since documents are validated from parsed Python objects (lists).
+Vec3 = Annotated[tuple[Num, Num, Num], Field(strict=False)]
+NonNeg3 = Annotated[tuple[NonNeg, NonNeg, NonNeg], Field(strict=False)]
+Quat = Annotated[tuple[Num, Num, Num, Num], Field(strict=False)]
+Row6 = Annotated[tuple[Num, Num, Num, Num, Num, Num], Field(strict=False)]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 TempDegC = Annotated[float, Field(ge=-60, le=150)]
 
@@ -67,21 +85,21 @@ class GyroOverrides(Strict):
     turn_on_bias_sigma_dps: NonNeg3 | None = Field(default=None, description=_g("turn_on_bias_sigma_dps"))
     scale_error_pct: Vec3 | None = Field(default=None, description=_g("scale_error_pct"))
     scale_tempco_pct_per_degc: Vec3 | None = Field(default=None, description=_g("scale_tempco_pct_per_degc"))
-    nonorthogonality_deg: tuple[float, float, float, float, float, float] | None = Field(
+    nonorthogonality_deg: Row6 | None = Field(
         default=None, description=_g("nonorthogonality_deg"))
-    g_sensitivity_dps_per_g: tuple[Vec3, Vec3, Vec3] | None = Field(
+    g_sensitivity_dps_per_g: Annotated[tuple[Vec3, Vec3, Vec3], Field(strict=False)] | None = Field(
         default=None, description=_g("g_sensitivity_dps_per_g"))
     nonlinearity_per_dps: Vec3 | None = Field(default=None, description=_g("nonlinearity_per_dps"))
     noise_density_dps_rthz: NonNeg3 | None = Field(default=None, description=_g("noise_density_dps_rthz"))
     arw_deg_rth: NonNeg3 | None = Field(default=None, description=_g("arw_deg_rth"))
     bias_instability_deg_h: NonNeg3 | None = Field(default=None, description=_g("bias_instability_deg_h"))
-    bias_instability_tau_min_s: Positive | None = Field(
+    bias_instability_tau_min_s: Tau | None = Field(
         default=None, description=_g("bias_instability_tau_min_s"))
-    bias_instability_tau_max_s: Positive | None = Field(
+    bias_instability_tau_max_s: Tau | None = Field(
         default=None, description=_g("bias_instability_tau_max_s"))
     rrw_deg_h_rth: NonNeg3 | None = Field(default=None, description=_g("rrw_deg_h_rth"))
     gm_sigma_dps: NonNeg3 | None = Field(default=None, description=_g("gm_sigma_dps"))
-    gm_tau_s: Positive | None = Field(default=None, description=_g("gm_tau_s"))
+    gm_tau_s: Tau | None = Field(default=None, description=_g("gm_tau_s"))
 
     @model_validator(mode="after")
     def _one_white_name(self) -> GyroOverrides:
@@ -108,13 +126,13 @@ class AccelOverrides(Strict):
     noise_density_ug_rthz: NonNeg3 | None = Field(default=None, description=_a("noise_density_ug_rthz"))
     vrw_m_s_rth: NonNeg3 | None = Field(default=None, description=_a("vrw_m_s_rth"))
     bias_instability_ug: NonNeg3 | None = Field(default=None, description=_a("bias_instability_ug"))
-    bias_instability_tau_min_s: Positive | None = Field(
+    bias_instability_tau_min_s: Tau | None = Field(
         default=None, description=_a("bias_instability_tau_min_s"))
-    bias_instability_tau_max_s: Positive | None = Field(
+    bias_instability_tau_max_s: Tau | None = Field(
         default=None, description=_a("bias_instability_tau_max_s"))
     rrw_ug_rts: NonNeg3 | None = Field(default=None, description=_a("rrw_ug_rts"))
     gm_sigma_mg: NonNeg3 | None = Field(default=None, description=_a("gm_sigma_mg"))
-    gm_tau_s: Positive | None = Field(default=None, description=_a("gm_tau_s"))
+    gm_tau_s: Tau | None = Field(default=None, description=_a("gm_tau_s"))
 
     @model_validator(mode="after")
     def _one_white_name(self) -> AccelOverrides:
@@ -140,9 +158,11 @@ class OdrSettings(Strict):
     """Another chip's output (its internal filters are not emulated): ideal sampling at its
     output data rate, then its ADC at the full-scale ranges chosen here."""
 
-    odr_hz: Frequency = Field(description="output data rate")
-    gyro_range_dps: float = Field(default=250.0, gt=0, description="full-scale range, one of the chip's")
-    accel_range_g: float = Field(default=2.0, gt=0, description="full-scale range, one of the chip's")
+    odr_hz: float = Field(gt=0, le=32_000, description="output data rate, Hz (at most 32 kHz)")
+    gyro_range_dps: float = Field(default=250.0, gt=0, le=MAX_MAGNITUDE,
+                                  description="full-scale range, one of the chip's")
+    accel_range_g: float = Field(default=2.0, gt=0, le=MAX_MAGNITUDE,
+                                  description="full-scale range, one of the chip's")
     clock_error_ppm: float = Field(default=0.0, ge=-50_000, le=50_000)
 
 
@@ -216,7 +236,7 @@ class AngleConstantRate(Strict):
     """Turn at a constant ``rate_dps`` for ``duration_s``."""
 
     type: Literal["constant_rate"]
-    rate_dps: float
+    rate_dps: Num
     duration_s: Duration
 
 
@@ -224,8 +244,8 @@ class AngleRampTo(Strict):
     """Turn to ``target_deg`` at ``rate_limit_dps``, then hold until ``duration_s`` (if given)."""
 
     type: Literal["ramp_to"]
-    target_deg: float
-    rate_limit_dps: Positive
+    target_deg: Num
+    rate_limit_dps: SlopeLimit
     duration_s: Duration | None = None
 
 
@@ -233,11 +253,11 @@ class AngleSinusoid(Strict):
     """``offset_deg + amplitude_deg sin(2 pi frequency_hz tau + phase_deg)``, tau from the start."""
 
     type: Literal["sinusoid"]
-    amplitude_deg: float
+    amplitude_deg: Num
     frequency_hz: Frequency
     duration_s: Duration
-    phase_deg: float = 0.0
-    offset_deg: float = 0.0
+    phase_deg: Num = 0.0
+    offset_deg: Num = 0.0
 
 
 AngleSegment = Annotated[AngleConstantRate | AngleRampTo | AngleSinusoid | Hold, Field(discriminator="type")]
@@ -247,7 +267,7 @@ class AngleProfile(Strict):
     """One Euler angle over time: ``initial_deg``, then the segments in turn (the value holds
     after the last). Each segment starts where the previous ended; a sinusoid is absolute."""
 
-    initial_deg: float = 0.0
+    initial_deg: Num = 0.0
     segments: list[AngleSegment] = Field(default_factory=list, max_length=10_000)
 
 
@@ -255,7 +275,7 @@ class RateConstantAccel(Strict):
     """Change the body rate at a constant ``accel_dps2`` for ``duration_s``."""
 
     type: Literal["constant_accel"]
-    accel_dps2: float
+    accel_dps2: Num
     duration_s: Duration
 
 
@@ -263,8 +283,8 @@ class RateRampTo(Strict):
     """Change the rate to ``target_dps`` at ``accel_limit_dps2``, then hold."""
 
     type: Literal["ramp_to"]
-    target_dps: float
-    accel_limit_dps2: Positive
+    target_dps: Num
+    accel_limit_dps2: SlopeLimit
     duration_s: Duration | None = None
 
 
@@ -272,11 +292,11 @@ class RateSinusoid(Strict):
     """``offset_dps + amplitude_dps sin(2 pi frequency_hz tau + phase_deg)``."""
 
     type: Literal["sinusoid"]
-    amplitude_dps: float
+    amplitude_dps: Num
     frequency_hz: Frequency
     duration_s: Duration
-    phase_deg: float = 0.0
-    offset_dps: float = 0.0
+    phase_deg: Num = 0.0
+    offset_dps: Num = 0.0
 
 
 RateSegment = Annotated[RateConstantAccel | RateRampTo | RateSinusoid | Hold, Field(discriminator="type")]
@@ -285,7 +305,7 @@ RateSegment = Annotated[RateConstantAccel | RateRampTo | RateSinusoid | Hold, Fi
 class RateProfile(Strict):
     """One body angular rate over time (deg/s)."""
 
-    initial_dps: float = 0.0
+    initial_dps: Num = 0.0
     segments: list[RateSegment] = Field(default_factory=list, max_length=10_000)
 
 
@@ -293,7 +313,7 @@ class AccelConstantJerk(Strict):
     """Change the acceleration at a constant ``jerk_m_s3`` for ``duration_s``."""
 
     type: Literal["constant_jerk"]
-    jerk_m_s3: float
+    jerk_m_s3: Num
     duration_s: Duration
 
 
@@ -301,8 +321,8 @@ class AccelRampTo(Strict):
     """Change the acceleration to ``target_m_s2`` at ``jerk_limit_m_s3``, then hold."""
 
     type: Literal["ramp_to"]
-    target_m_s2: float
-    jerk_limit_m_s3: Positive
+    target_m_s2: Num
+    jerk_limit_m_s3: SlopeLimit
     duration_s: Duration | None = None
 
 
@@ -310,11 +330,11 @@ class AccelSinusoid(Strict):
     """``offset_m_s2 + amplitude_m_s2 sin(2 pi frequency_hz tau + phase_deg)``."""
 
     type: Literal["sinusoid"]
-    amplitude_m_s2: float
+    amplitude_m_s2: Num
     frequency_hz: Frequency
     duration_s: Duration
-    phase_deg: float = 0.0
-    offset_m_s2: float = 0.0
+    phase_deg: Num = 0.0
+    offset_m_s2: Num = 0.0
 
 
 AccelSegment = Annotated[AccelConstantJerk | AccelRampTo | AccelSinusoid | Hold, Field(discriminator="type")]
@@ -323,7 +343,7 @@ AccelSegment = Annotated[AccelConstantJerk | AccelRampTo | AccelSinusoid | Hold,
 class AccelProfile(Strict):
     """One linear acceleration component over time (m/s^2, navigation frame)."""
 
-    initial_m_s2: float = 0.0
+    initial_m_s2: Num = 0.0
     segments: list[AccelSegment] = Field(default_factory=list, max_length=10_000)
 
 
@@ -332,9 +352,9 @@ class AccelProfile(Strict):
 class EulerDeg(Strict):
     """An attitude as Euler-Krylov angles, degrees (compass heading = -heading_deg)."""
 
-    heading_deg: float = 0.0
-    pitch_deg: float = 0.0
-    roll_deg: float = 0.0
+    heading_deg: Num = 0.0
+    pitch_deg: Num = 0.0
+    roll_deg: Num = 0.0
 
 
 class StaticAttitude(Strict):
@@ -349,9 +369,9 @@ class ConstantRates(Strict):
 
     type: Literal["constant_rates"]
     initial: EulerDeg = Field(default_factory=EulerDeg)
-    heading_rate_dps: float = 0.0
-    pitch_rate_dps: float = 0.0
-    roll_rate_dps: float = 0.0
+    heading_rate_dps: Num = 0.0
+    pitch_rate_dps: Num = 0.0
+    roll_rate_dps: Num = 0.0
 
 
 class EulerProfileAttitude(Strict):
@@ -380,8 +400,8 @@ class RecordedAttitude(Strict):
     Resampled by a cubic rotation spline; outside the recorded span the attitude holds."""
 
     type: Literal["recorded"]
-    times_s: list[float] = Field(min_length=2, max_length=1_000_000)
-    q_nb: list[tuple[float, float, float, float]] | None = None
+    times_s: list[TimeS] = Field(min_length=2, max_length=1_000_000)
+    q_nb: list[Quat] | None = None
     euler_deg: list[Vec3] | None = None
     p_n_m: list[Vec3] | None = None
     a_n_m_s2: list[Vec3] | None = None
@@ -405,9 +425,9 @@ class Vibration(Strict):
     """A sinusoidal vibration on one navigation axis."""
 
     axis: Literal["x", "y", "z"]
-    amplitude_m_s2: float
+    amplitude_m_s2: Num
     frequency_hz: Frequency
-    phase_deg: float = 0.0
+    phase_deg: Num = 0.0
 
 
 class AccelProfileLinear(Strict):
@@ -425,7 +445,7 @@ class RecordedPositionLinear(Strict):
     """Recorded positions (m, navigation frame), twice differentiated by a cubic spline."""
 
     type: Literal["recorded_position"]
-    times_s: list[float] = Field(min_length=4, max_length=1_000_000)
+    times_s: list[TimeS] = Field(min_length=4, max_length=1_000_000)
     p_n_m: list[Vec3]
 
 
@@ -433,7 +453,7 @@ class RecordedAccelLinear(Strict):
     """Recorded linear accelerations (m/s^2, navigation frame), cubic-spline interpolated."""
 
     type: Literal["recorded_accel"]
-    times_s: list[float] = Field(min_length=2, max_length=1_000_000)
+    times_s: list[TimeS] = Field(min_length=2, max_length=1_000_000)
     a_n_m_s2: list[Vec3]
 
 
@@ -478,7 +498,7 @@ class LinearRampTemp(Strict):
 
     type: Literal["linear_ramp"]
     start_degc: TempDegC
-    rate_degc_per_s: float
+    rate_degc_per_s: Num
     end_degc: TempDegC | None = None
 
 
@@ -487,7 +507,7 @@ class WarmupTemp(Strict):
 
     type: Literal["warmup"]
     ambient_degc: TempDegC
-    rise_degc: float
+    rise_degc: Num
     tau_s: Positive
 
 
@@ -495,7 +515,7 @@ class TableTemp(Strict):
     """Piecewise linear through the points; the end values hold."""
 
     type: Literal["table"]
-    times_s: list[float] = Field(min_length=1, max_length=1_000_000)
+    times_s: list[TimeS] = Field(min_length=1, max_length=1_000_000)
     temps_degc: list[TempDegC] = Field(min_length=1, max_length=1_000_000)
 
 
@@ -557,7 +577,7 @@ class InlineRecording(Strict):
     units: Literal["counts", "si"]
     gyro_range_dps: Literal[250, 500, 1000, 2000] = 250
     accel_range_g: Literal[2, 4, 8, 16] = 2
-    rows: list[tuple[float, float, float, float, float, float]] = Field(min_length=2, max_length=2_000_000)
+    rows: list[Row6] = Field(min_length=2, max_length=2_000_000)
     add_synthetic: bool = False
 
     @model_validator(mode="after")

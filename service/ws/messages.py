@@ -3,19 +3,18 @@ validation, with problem details pointing into the message (``/options/samples_p
 ``/scenario/duration_s``).
 
 The scenario inside a message is the REST API's scenario document, validated by the same
-code (:func:`service.convert.parse_scenario`); so a scenario that POST /v1/simulations
+code (:func:`service.convert.validate_scenario`); so a scenario that POST /v1/simulations
 accepts starts a stream, and the errors read the same with a ``/scenario`` prefix.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from service.convert import parse_scenario
+from service.convert import validate_scenario
 from service.problems import FieldError, ProblemError, validation_problem
 from service.schemas.scenario import Scenario, Strict
 from service.ws.common import CloseRequest
@@ -118,17 +117,17 @@ def scenario_from(doc: dict[str, Any], default: dict[str, Any] | None = None) ->
     if raw is None:
         raise _bad("/scenario", "a scenario document is required")
     try:
-        return parse_scenario(json.dumps(raw, allow_nan=True))
+        return validate_scenario(raw)
     except ProblemError as exc:
         raise CloseRequest.from_problem(nest_problem(exc, "/scenario")) from None
 
 
 def model_from(model: type[Strict], raw: Any, prefix: str) -> Any:
-    """``raw`` validated as ``model`` from its JSON text (strict, like every document here)."""
+    """``raw`` (parsed JSON) validated as ``model`` (strict, like every document here)."""
     if not isinstance(raw, dict):
         raise _bad(prefix or "/", "must be an object")
     try:
-        return model.model_validate_json(json.dumps(raw, allow_nan=True))
+        return model.model_validate(raw)
     except ValidationError as exc:
         problem = nest_problem(validation_problem(exc, raw), prefix, "invalid-options")
         raise CloseRequest.from_problem(problem) from None
