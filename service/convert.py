@@ -13,8 +13,9 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -159,99 +160,161 @@ def parse_scenario(body: bytes | str) -> Scenario:
 
 # ---------------------------------------------------------------------- conversion
 
-_CORE_INDEX = re.compile(r"^(segments|vibration)\[(\d+)\]")
+_CORE_INDEX = re.compile(r"^(segments|vibration)\[(\d+)\](?:\.(\w+))?")
+_SENSOR_TERM = re.compile(r"^(gyro|accel)\.(\w+)(?:\[(\d+)\])?(?:\[(\d+)\])?")
 _FIELD = re.compile(r"^(\w+)")
 _ROW = re.compile(r"\brows? \[?(\d+)")
 
 
+def _rename(msg: str, names: Mapping[str, str]) -> str:
+    """The core's message with its parameter names replaced by the document's."""
+    if not names:
+        return msg
+    alternatives = "|".join(re.escape(k) for k in sorted(names, key=len, reverse=True))
+    pattern = re.compile(r"\b(" + alternatives + r")\b")
+    return pattern.sub(lambda m: names[m.group(1)], msg)
+
+
 @contextmanager
-def at(pointer: str, refine: bool = False, fields: tuple[str, ...] = ()) -> Iterator[None]:
+def at(pointer: str, refine: bool = False, fields: tuple[str, ...] = (),
+       names: Mapping[str, str] | None = None) -> Iterator[None]:
     """Turn a ValueError (or KeyError) from sim_core into a ScenarioError at ``pointer``.
 
-    With ``refine``, a core message starting ``segments[i]`` points at that segment, and
-    one naming a row ``i`` at that row. A message starting with one of ``fields`` (the
-    document's names for the core's arguments) points at that member (and its index).
+    ``names`` maps the core's parameter names to the document's (``slope_limit`` ->
+    ``rate_limit_dps``): the message is told in the document's names, and one starting with
+    such a name points at that member (and its index). ``fields`` are members the core
+    calls by the document's name. With ``refine``, a core message starting ``segments[i]``
+    (``.member``) points at that segment (member), one starting ``gyro.name[i]`` at that
+    sensor term, and one naming a row ``i`` at that row.
     """
     try:
         yield
     except ScenarioError:
         raise
     except (ValueError, KeyError) as exc:
-        msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-        ptr = pointer
-        f = _FIELD.match(msg)
-        m = _CORE_INDEX.match(msg)
-        if f and f.group(1) in fields:
-            ptr = f"{pointer}/{f.group(1)}"
-            r = _ROW.search(msg)
-            idx = re.search(re.escape(f.group(1)) + r"\[(\d+)\]", msg)
-            if idx:
-                ptr += f"/{idx.group(1)}"
-            elif r:
-                ptr += f"/{r.group(1)}"
-        elif refine and m:
-            ptr = f"{pointer}/{m.group(1)}/{m.group(2)}"
-        elif refine and (r := _ROW.search(msg)):
-            ptr = f"{pointer}/{r.group(1)}"
-        raise ScenarioError(ptr, msg) from None
+        raw = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+        table = {**{f: f for f in fields}, **(names or {})}
+        msg = _rename(raw, table)
+        raise ScenarioError(_refined(pointer, raw, table, refine), msg) from None
+
+
+def _refined(pointer: str, msg: str, table: Mapping[str, str], refine: bool) -> str:
+    """The pointer under ``pointer`` that the core's message ``msg`` is about."""
+    f = _FIELD.match(msg)
+    if f and f.group(1) in table:
+        name = table[f.group(1)]
+        ptr = f"{pointer}/{name}"
+        idx = re.search(re.escape(f.group(1)) + r"\[(\d+)\]", msg)
+        if idx:
+            return ptr + f"/{idx.group(1)}"
+        if r := _ROW.search(msg):
+            return ptr + f"/{r.group(1)}"
+        return ptr
+    if not refine:
+        return pointer
+    if m := _CORE_INDEX.match(msg):
+        ptr = f"{pointer}/{m.group(1)}/{m.group(2)}"
+        return ptr + f"/{table.get(m.group(3), m.group(3))}" if m.group(3) else ptr
+    if m := _SENSOR_TERM.match(msg):
+        return "/".join(x for x in (pointer, *m.groups()) if x is not None)
+    if r := _ROW.search(msg):
+        return f"{pointer}/{r.group(1)}"
+    return pointer
 
 
 def _euler_rad(e: doc_models.EulerDeg) -> tuple[float, float, float]:
     return (e.heading_deg * DEG, e.pitch_deg * DEG, e.roll_deg * DEG)
 
 
+@dataclass(frozen=True)
+class _ProfileNames:
+    """A profile's document names for the core's segment parameters, and the factor from its
+    unit to SI (angles and rates are degrees in the document, radians in the core)."""
+
+    factor: float
+    initial: str
+    slope: str  # the constant_* segment's slope
+    target: str
+    limit: str
+    amplitude: str
+    offset: str
+
+    def core_to_doc(self) -> dict[str, str]:
+        return {"initial": self.initial, "slope": self.slope, "target": self.target,
+                "slope_limit": self.limit, "amplitude": self.amplitude, "offset": self.offset,
+                "phase_rad": "phase_deg"}
+
+
+_ANGLE = _ProfileNames(DEG, "initial_deg", "rate_dps", "target_deg", "rate_limit_dps", "amplitude_deg",
+                       "offset_deg")
+_RATE = _ProfileNames(DEG, "initial_dps", "accel_dps2", "target_dps", "accel_limit_dps2", "amplitude_dps",
+                      "offset_dps")
+_ACCEL = _ProfileNames(1.0, "initial_m_s2", "jerk_m_s3", "target_m_s2", "jerk_limit_m_s3", "amplitude_m_s2",
+                       "offset_m_s2")
+
+ProfileDoc = doc_models.AngleProfile | doc_models.RateProfile | doc_models.AccelProfile
+
+
+def _segment(s: Any, n: _ProfileNames, k: float) -> core_profiles.Segment:
+    if isinstance(s, doc_models.Hold):
+        return core_profiles.Hold(duration_s=s.duration_s)
+    if s.type == "ramp_to":
+        return core_profiles.RampTo(target=getattr(s, n.target) * k, slope_limit=getattr(s, n.limit) * k,
+                                    duration_s=s.duration_s)
+    if s.type == "sinusoid":
+        return core_profiles.Sinusoid(amplitude=getattr(s, n.amplitude) * k, frequency_hz=s.frequency_hz,
+                                      duration_s=s.duration_s, phase_rad=s.phase_deg * DEG,
+                                      offset=getattr(s, n.offset) * k)
+    return core_profiles.ConstantSlope(slope=getattr(s, n.slope) * k, duration_s=s.duration_s)
+
+
+def _profile(p: ProfileDoc, names: _ProfileNames, where: str) -> core_profiles.Profile:
+    """A core profile; each segment is built at its own pointer, in the document's names.
+
+    The core's profiles are unit-free, so the profile is first built in the document's own
+    units: what the core refuses is then told in the document's names *and* numbers (a ramp
+    too short for its target in degrees, not radians); then in SI for the simulation."""
+    table = names.core_to_doc()
+    factors = (1.0, names.factor) if names.factor != 1.0 else (1.0,)
+    profile = None
+    for k in factors:
+        segs = []
+        for i, s in enumerate(p.segments):
+            with at(f"{where}/segments/{i}", names=table):
+                segs.append(_segment(s, names, k))
+        with at(where, refine=True, names=table):
+            profile = core_profiles.Profile(initial=getattr(p, names.initial) * k, segments=tuple(segs))
+    assert profile is not None
+    return profile
+
+
 def _angle_profile(p: doc_models.AngleProfile, where: str) -> core_profiles.Profile:
-    segs: list[core_profiles.Segment] = []
-    for s in p.segments:
-        if isinstance(s, doc_models.Hold):
-            segs.append(core_profiles.Hold(duration_s=s.duration_s))
-        elif isinstance(s, doc_models.AngleConstantRate):
-            segs.append(core_profiles.ConstantSlope(slope=s.rate_dps * DEG, duration_s=s.duration_s))
-        elif isinstance(s, doc_models.AngleRampTo):
-            segs.append(core_profiles.RampTo(target=s.target_deg * DEG, slope_limit=s.rate_limit_dps * DEG,
-                                             duration_s=s.duration_s))
-        else:
-            segs.append(core_profiles.Sinusoid(
-                amplitude=s.amplitude_deg * DEG, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
-                phase_rad=s.phase_deg * DEG, offset=s.offset_deg * DEG))
-    with at(where, refine=True):
-        return core_profiles.Profile(initial=p.initial_deg * DEG, segments=tuple(segs))
+    return _profile(p, _ANGLE, where)
 
 
 def _rate_profile(p: doc_models.RateProfile, where: str) -> core_profiles.Profile:
-    segs: list[core_profiles.Segment] = []
-    for s in p.segments:
-        if isinstance(s, doc_models.Hold):
-            segs.append(core_profiles.Hold(duration_s=s.duration_s))
-        elif isinstance(s, doc_models.RateConstantAccel):
-            segs.append(core_profiles.ConstantSlope(slope=s.accel_dps2 * DEG, duration_s=s.duration_s))
-        elif isinstance(s, doc_models.RateRampTo):
-            segs.append(core_profiles.RampTo(target=s.target_dps * DEG, slope_limit=s.accel_limit_dps2 * DEG,
-                                             duration_s=s.duration_s))
-        else:
-            segs.append(core_profiles.Sinusoid(
-                amplitude=s.amplitude_dps * DEG, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
-                phase_rad=s.phase_deg * DEG, offset=s.offset_dps * DEG))
-    with at(where, refine=True):
-        return core_profiles.Profile(initial=p.initial_dps * DEG, segments=tuple(segs))
+    return _profile(p, _RATE, where)
 
 
 def _accel_profile(p: doc_models.AccelProfile, where: str) -> core_profiles.Profile:
-    segs: list[core_profiles.Segment] = []
-    for s in p.segments:
-        if isinstance(s, doc_models.Hold):
-            segs.append(core_profiles.Hold(duration_s=s.duration_s))
-        elif isinstance(s, doc_models.AccelConstantJerk):
-            segs.append(core_profiles.ConstantSlope(slope=s.jerk_m_s3, duration_s=s.duration_s))
-        elif isinstance(s, doc_models.AccelRampTo):
-            segs.append(core_profiles.RampTo(target=s.target_m_s2, slope_limit=s.jerk_limit_m_s3,
-                                             duration_s=s.duration_s))
-        else:
-            segs.append(core_profiles.Sinusoid(
-                amplitude=s.amplitude_m_s2, frequency_hz=s.frequency_hz, duration_s=s.duration_s,
-                phase_rad=s.phase_deg * DEG, offset=s.offset_m_s2))
-    with at(where, refine=True):
-        return core_profiles.Profile(initial=p.initial_m_s2, segments=tuple(segs))
+    return _profile(p, _ACCEL, where)
+
+
+MIN_TIME_STEP_S = 1e-6  # recorded samples closer than this make the splines' 1 / dt^2 overflow
+
+
+def _times(times: list[float], where: str) -> np.ndarray:
+    """Recorded times as an array; a step below MIN_TIME_STEP_S is refused at its index
+    (the core only asks for increasing times; scipy's splines overflow on tiny steps)."""
+    t = np.asarray(times, dtype=np.float64)
+    steps = np.diff(t)
+    bad = np.flatnonzero((steps > 0) & (steps < MIN_TIME_STEP_S))
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise ScenarioError(f"{where}/times_s/{k}",
+                            f"times_s[{k}] = {t[k]!r} is {steps[k - 1]:.3g} s after times_s[{k - 1}]; "
+                            f"samples at least {MIN_TIME_STEP_S:g} s apart")
+    return t
 
 
 def _same_length(times: list[float], rows: list[Any] | None, where: str, name: str) -> None:
@@ -280,7 +343,7 @@ def _attitude_law(a: doc_models.Attitude, where: str) -> Any:
                                            rate_y=_rate_profile(a.rate_y, f"{where}/rate_y"),
                                            rate_z=_rate_profile(a.rate_z, f"{where}/rate_z"),
                                            initial_euler_rad=_euler_rad(a.initial))
-    t = np.asarray(a.times_s, dtype=np.float64)
+    t = _times(a.times_s, where)
     for name in ("q_nb", "euler_deg", "p_n_m", "a_n_m_s2"):
         _same_length(a.times_s, getattr(a, name), where, name)
     if a.q_nb is not None:
@@ -292,7 +355,7 @@ def _attitude_law(a: doc_models.Attitude, where: str) -> Any:
 
 def _linear_law(lin: doc_models.Linear | None, att: doc_models.Attitude, where: str) -> Any:
     if isinstance(att, doc_models.RecordedAttitude):
-        t = np.asarray(att.times_s, dtype=np.float64)
+        t = _times(att.times_s, f"{where}/attitude")
         if att.p_n_m is not None:
             with at(f"{where}/attitude", fields=("times_s", "p_n_m")):
                 return core_motion.RecordedPositionLaw(times_s=t, p_n_m=np.asarray(att.p_n_m))
@@ -313,17 +376,17 @@ def _linear_law(lin: doc_models.Linear | None, att: doc_models.Attitude, where: 
     if isinstance(lin, doc_models.RecordedPositionLinear):
         _same_length(lin.times_s, lin.p_n_m, w, "p_n_m")
         with at(w, fields=("times_s", "p_n_m")):
-            return core_motion.RecordedPositionLaw(times_s=np.asarray(lin.times_s),
+            return core_motion.RecordedPositionLaw(times_s=_times(lin.times_s, w),
                                                    p_n_m=np.asarray(lin.p_n_m))
     _same_length(lin.times_s, lin.a_n_m_s2, w, "a_n_m_s2")
     with at(w, fields=("times_s", "a_n_m_s2")):
-        return core_motion.RecordedAccelLaw(times_s=np.asarray(lin.times_s),
+        return core_motion.RecordedAccelLaw(times_s=_times(lin.times_s, w),
                                             a_n_m_s2=np.asarray(lin.a_n_m_s2))
 
 
 def _temperature(t: doc_models.Temperature) -> core_temp.TemperatureProfile:
     with at("/temperature", fields=("temp_degc", "start_degc", "end_degc", "ambient_degc", "tau_s", "times_s",
-                                    "temps_degc")):
+                                    "temps_degc", "rise_degc"), names={"rate_degc_s": "rate_degc_per_s"}):
         if isinstance(t, doc_models.ConstantTemp):
             return core_temp.ConstantTemperature(temp_degc=t.temp_degc)
         if isinstance(t, doc_models.LinearRampTemp):
@@ -339,7 +402,7 @@ def _temperature(t: doc_models.Temperature) -> core_temp.TemperatureProfile:
 
 
 def _environment(e: doc_models.Environment) -> Environment:
-    with at("/environment", fields=("gravity_m_s2", "height_m")):
+    with at("/environment", fields=("gravity_m_s2", "height_m"), names={"latitude_rad": "latitude_deg"}):
         return Environment(
             gravity_model=e.gravity_model,
             gravity_m_s2=STANDARD_GRAVITY_M_S2 if e.gravity_m_s2 is None else e.gravity_m_s2,
@@ -376,6 +439,24 @@ def sensor_overrides(doc: Scenario) -> dict[str, dict[str, Any]]:
         gyro = {**_noise_free(GYRO_FIELDS), **gyro}
         accel = {**_noise_free(ACCEL_FIELDS), **accel}
     return {"gyro": gyro, "accel": accel}
+
+
+_TAU_MIN, _TAU_MAX = "bias_instability_tau_min_s", "bias_instability_tau_max_s"
+
+
+def _check_flicker_taus(values: dict[str, dict[str, Any]], doc: Scenario) -> None:
+    """The bias-instability span must be ordered once the preset's values and the document's
+    overrides are merged; the error names the member the document gave."""
+    for sensor in ("gyro", "accel"):
+        v = values[sensor]
+        lo, hi = v.get(_TAU_MIN, 1.0), v.get(_TAU_MAX, 1000.0)  # the core's defaults
+        if hi > lo:
+            continue
+        given = getattr(doc.sensor, sensor).model_fields_set & {_TAU_MIN, _TAU_MAX}
+        name = _TAU_MIN if _TAU_MIN in given else _TAU_MAX
+        other = "" if len(given) == 2 else " (the other is the preset's)"
+        raise ScenarioError(f"/sensor/{sensor}/{name}",
+                            f"{_TAU_MAX} ({hi:g} s) must exceed {_TAU_MIN} ({lo:g} s){other}")
 
 
 def _sampler(doc: Scenario, chip: str) -> Sampler:
@@ -419,14 +500,16 @@ def scenario_to_config(doc: Scenario) -> ConvertedScenario:
     with at("/sensor/preset"):
         preset = load_preset(doc.sensor.preset)
     recording = _recording(doc.noise)
-    with at("/sensor"):
-        imu = preset.imu_model(unit_seed=doc.sensor.unit_seed, overrides=sensor_overrides(doc),
+    overrides = sensor_overrides(doc)
+    with at("/sensor", refine=True):
+        _check_flicker_taus(preset.edge_values(unit_seed=doc.sensor.unit_seed, overrides=overrides), doc)
+        imu = preset.imu_model(unit_seed=doc.sensor.unit_seed, overrides=overrides,
                                recording=recording)
     sampling = _sampler(doc, preset.chip)
     attitude = _attitude_law(doc.motion.attitude, "/motion/attitude")
     linear = _linear_law(doc.motion.linear, doc.motion.attitude, "/motion")
     m = doc.motion.mounting
-    with at("/motion/mounting"):
+    with at("/motion/mounting", fields=("lever_arm_b_m",), names={"sensor_euler_rad": "rotation"}):
         mounting = Mounting(sensor_euler_rad=_euler_rad(m.rotation), lever_arm_b_m=m.lever_arm_b_m)
     with at("/duration_s"):
         config = SimulationConfig(duration_s=doc.duration_s, sampling=sampling, imu=imu,

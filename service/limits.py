@@ -11,6 +11,11 @@ from starlette.requests import Request
 from service.metrics import Gauge
 from service.problems import ProblemError
 
+# JSON request bodies: application/json only (RFC 8259: UTF-8). Not text/plain, forms or a
+# missing type: those a browser posts cross-origin without a CORS preflight. Structured-
+# syntax types (application/*+json) are not accepted either: the body is one document kind.
+JSON_BODY_TYPES = ("application/json",)
+
 
 def require_content_type(request: Request, allowed: tuple[str, ...]) -> str:
     """The request's media type (lower case, no parameters) if it is one of ``allowed``,
@@ -42,8 +47,10 @@ def require_content_type(request: Request, allowed: tuple[str, ...]) -> str:
     return media
 
 
-async def read_body(request: Request, max_bytes: int) -> bytes:
-    """The request body, or a 413 problem as soon as it passes ``max_bytes``."""
+async def read_body(request: Request, max_bytes: int, expected: str = "a scenario document",
+                    empty_kind: str = "malformed-json") -> bytes:
+    """The request body, or a 413 problem as soon as it passes ``max_bytes``; an empty one
+    is a 400 ``empty_kind`` problem asking for ``expected`` (what the endpoint reads)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
         raise ProblemError(413, "body-too-large",
@@ -57,7 +64,7 @@ async def read_body(request: Request, max_bytes: int) -> bytes:
         chunks.append(chunk)
     body = b"".join(chunks)
     if not body.strip():
-        raise ProblemError(400, "malformed-json", "the request body is empty; send a scenario document")
+        raise ProblemError(400, empty_kind, f"the request body is empty; send {expected}")
     return body
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 from service.formats import FORMATS, Format
 from service.problems import ProblemError
 
+MAX_ECHO_CHARS = 200  # of the client's Accept header quoted back in a 406 (it may be 20 KB)
+
 # media range -> format; the first entry for a format is its canonical type.
 ACCEPTED: dict[str, Format] = {
     "application/json": "json",
@@ -49,8 +51,9 @@ def negotiate(format_param: str | None, accept: str | None) -> Format:
         if best is None or q > best[0]:
             best = (q, i, fmt)
     if best is None:
+        shown = accept if len(accept) <= MAX_ECHO_CHARS else accept[:MAX_ECHO_CHARS] + "..."
         raise ProblemError(406, "not-acceptable",
-                           f"cannot produce any of {accept!r}; this endpoint produces "
+                           f"cannot produce any of {shown!r}; this endpoint produces "
                            + ", ".join(sorted({m for m, f in ACCEPTED.items() if '*' not in m}))
                            + f" (or ?format= one of {', '.join(FORMATS)})")
     return best[2]

@@ -157,7 +157,14 @@ def gauss_markov_avar(tau_s: Array, variance: float, tc_s: float) -> Array:
     correlation time ``tc_s`` (IEEE Std 952-1997, Annex C):
     ``2 var Tc / tau * [1 - Tc / (2 tau) (3 - 4 exp(-tau/Tc) + exp(-2 tau/Tc))]``."""
     x = np.asarray(tau_s, dtype=np.float64) / tc_s
-    return 2.0 * variance * tc_s / tau_s * (1.0 - (3.0 - 4.0 * np.exp(-x) + np.exp(-2.0 * x)) / (2.0 * x))
+    # Below x = 1e-4 the bracket is 1 - (1 - x^2/3 + ...) and loses every digit (it came out
+    # negative, and its sqrt NaN, for spans of tau over ~8 decades): use its Taylor series
+    # x^2/3 - x^3/4 + O(x^4), whose relative error there is < 1e-8.
+    small = x < 1e-4
+    xs = np.where(small, 1.0, x)  # keeps the closed form away from 0 / 0 where it is not used
+    closed = 1.0 - (3.0 - 4.0 * np.exp(-xs) + np.exp(-2.0 * xs)) / (2.0 * xs)
+    bracket = np.where(small, x * x / 3.0 * (1.0 - 0.75 * x), closed)
+    return 2.0 * variance * tc_s / tau_s * bracket
 
 
 def flicker_terms(tau_min_s: float, tau_max_s: float) -> tuple[Array, float]:

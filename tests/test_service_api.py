@@ -297,7 +297,7 @@ def test_metrics_count_by_route_template_and_status():
         c.get("/v1/presets/mpu6050")
         c.get("/v1/presets/nope")
         c.get("/no/such/route")
-        c.post("/v1/simulations", content=b"{")
+        c.post("/v1/simulations", content=b"{", headers={"Content-Type": "application/json"})
         text = c.get("/metrics").text
     assert 'imutwin_http_requests_total{route="/v1/presets/{name}",method="GET",status="200"} 1' in text
     assert 'imutwin_http_requests_total{route="/v1/presets/{name}",method="GET",status="404"} 1' in text
@@ -350,7 +350,7 @@ def test_body_over_the_message_limit_is_413():
 
         def chunks():  # no Content-Length: counted while reading
             yield json.dumps(doc).encode()
-        r = c.post("/v1/simulations", content=chunks())
+        r = c.post("/v1/simulations", content=chunks(), headers={"Content-Type": "application/json"})
         assert r.status_code == 413
 
 

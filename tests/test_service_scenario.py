@@ -32,6 +32,7 @@ from sim_core.temperature import LinearRampTemperature
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 BASE: dict[str, Any] = {"version": 1, "duration_s": 0.1}
+JSON = {"Content-Type": "application/json"}
 
 
 @pytest.fixture(scope="module")
@@ -216,7 +217,7 @@ def test_inline_recording_in_counts_and_si():
 # ------------------------------------------------------------------ bad inputs
 
 def _problem(client, body: Any, raw: bytes | None = None, path: str = "/v1/simulations") -> dict[str, Any]:
-    r = client.post(path, content=raw) if raw is not None else client.post(path, json=body)
+    r = client.post(path, content=raw, headers=JSON) if raw is not None else client.post(path, json=body)
     assert r.headers["content-type"] == "application/problem+json", r.text
     out = r.json()
     assert out["status"] == r.status_code
@@ -257,7 +258,7 @@ BAD: list[tuple[str, dict[str, Any], str, str]] = [
     ("unknown preset", _with("/sensor/preset", "mpu9999"), "/sensor/preset", "value_error"),
     ("zero ideal rate", _with("/sensor", {"sampling": "ideal", "ideal_rate_hz": 0.0}),
      "/sensor/ideal_rate_hz",
-     "greater_than"),
+     "greater_than_equal"),  # >= MIN_SAMPLE_RATE_HZ
     ("ideal without rate", _with("/sensor", {"sampling": "ideal"}), "/sensor", "value_error"),
     ("ideal with chip", _with("/sensor", {"sampling": "ideal", "ideal_rate_hz": 100.0, "chip": {}}),
      "/sensor",
@@ -283,7 +284,7 @@ BAD: list[tuple[str, dict[str, Any], str, str]] = [
      "/motion/attitude/roll/segments/0/frequency_hz", "greater_than"),
     ("zero rate limit", _with("/motion/attitude", {"type": "euler_profile", "pitch": {"segments": [
         {"type": "ramp_to", "target_deg": 1.0, "rate_limit_dps": 0.0}]}}),
-     "/motion/attitude/pitch/segments/0/rate_limit_dps", "greater_than_equal"),  # at least MIN_SLOPE_LIMIT (issue 9),
+     "/motion/attitude/pitch/segments/0/rate_limit_dps", "greater_than_equal"),  # >= MIN_SLOPE_LIMIT
     ("vibration axis", _with("/motion/linear", {"type": "accel_profile", "vibration": [
         {"axis": "w", "amplitude_m_s2": 1.0, "frequency_hz": 5.0}]}), "/motion/linear/vibration/0/axis",
      "literal_error"),
@@ -300,7 +301,7 @@ BAD: list[tuple[str, dict[str, Any], str, str]] = [
     ("temperature out of range", _with("/temperature", {"type": "constant", "temp_degc": 500.0}),
      "/temperature/temp_degc", "less_than_equal"),
     ("zero warm-up tau", _with("/temperature", {"type": "warmup", "ambient_degc": 20.0, "rise_degc": 5.0,
-                                                "tau_s": 0.0}), "/temperature/tau_s", "greater_than"),
+                                                "tau_s": 0.0}), "/temperature/tau_s", "greater_than_equal"),
     ("latitude 91", _with("/environment/latitude_deg", 91.0), "/environment/latitude_deg", "less_than_equal"),
     ("gravity with wgs84", _with("/environment", {"gravity_model": "wgs84", "gravity_m_s2": 9.8}),
      "/environment",
@@ -347,7 +348,7 @@ CORE_REFUSES: list[tuple[str, dict[str, Any], str, str]] = [
                                                                  "heading": {"segments": [
         {"type": "hold", "duration_s": 1.0},
         {"type": "ramp_to", "target_deg": 90.0, "rate_limit_dps": 10.0, "duration_s": 2.0}]}}),
-     "/motion/attitude/heading/segments/1", "too short"),
+     "/motion/attitude/heading/segments/1/duration_s", "target_deg 90.0 from 0.0 at rate_limit_dps 10.0"),
     ("segment after an endless one is impossible here; unit quaternion", _with("/motion/attitude", {
         "type": "recorded", "times_s": [0.0, 1.0], "q_nb": [[1, 0, 0, 0], [0.9, 0, 0, 0]]}),
      "/motion/attitude/q_nb/1", "unit quaternions"),
@@ -368,7 +369,7 @@ CORE_REFUSES: list[tuple[str, dict[str, Any], str, str]] = [
     ("bias instability band reversed", _with("/sensor/gyro", {"bias_instability_deg_h": [1, 1, 1],
                                                               "bias_instability_tau_min_s": 100.0,
                                                               "bias_instability_tau_max_s": 10.0}),
-     "/sensor", "must exceed"),
+     "/sensor/gyro/bias_instability_tau_min_s", "must exceed"),
     ("temperature table lengths", _with("/temperature", {"type": "table", "times_s": [0, 1],
                                                          "temps_degc": [20]}),
      "/temperature/temps_degc", "values"),

@@ -108,7 +108,8 @@ def test_other_requests_are_served_while_a_batch_streams(server):
 
 
 def test_problem_over_the_socket(server):
-    r = httpx.post(f"{server}/v1/simulations", content=b'{"version": 1, "duration_s": NaN}', timeout=10.0)
+    r = httpx.post(f"{server}/v1/simulations", content=b'{"version": 1, "duration_s": NaN}',
+                   headers={"Content-Type": "application/json"}, timeout=10.0)
     assert r.status_code == 422 and r.headers["content-type"] == "application/problem+json"
     assert r.json()["pointer"] == "/duration_s"
     r = httpx.post(f"{server}/v1/simulations", json={**SCENARIO, "duration_s": 1000.0}, timeout=10.0)

@@ -52,7 +52,8 @@ async def analyze_recording_route(
     kind: Annotated[Kind, Query(description="auto, rest or multi_pose")] = "auto",
     source: Annotated[str, Query(max_length=200, description="a name for the recording, echoed")] = "upload",
 ) -> dict[str, Any]:
-    body = await read_body(request, state.settings.max_message_bytes)
+    body = await read_body(request, state.settings.max_message_bytes, expected="a recording (CSV or NPY)",
+                           empty_kind="malformed-recording")
     params = AnalyzeParams(fs_hz=fs_hz, units=units, fs_sel=fs_sel, afs_sel=afs_sel, dlpf_cfg=dlpf_cfg,
                            smplrt_div=smplrt_div, kind=kind, source=source)
     return await anyio.to_thread.run_sync(analyze_body, body, request.headers.get("content-type", ""),

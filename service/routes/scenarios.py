@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Request
 from service.batch import convert
 from service.convert import parse_scenario
 from service.facts import scenario_facts
-from service.limits import read_body
+from service.limits import JSON_BODY_TYPES, read_body, require_content_type
 from service.routes import problem_responses
 from service.routes.simulations import SCENARIO_BODY
 from service.schemas.responses import ValidateResponse
@@ -31,9 +31,10 @@ def validate_body(body: bytes, max_samples: int) -> ValidateResponse:
 @router.post(
     "/validate",
     summary="Validate a scenario: the normalised document, sample count, rates, expected noise",
-    responses=problem_responses(400, 413, 422),
+    responses=problem_responses(400, 413, 415, 422),
     openapi_extra=SCENARIO_BODY,
 )
 async def validate_scenario(request: Request, state: State) -> ValidateResponse:
+    require_content_type(request, JSON_BODY_TYPES)
     body = await read_body(request, state.settings.max_message_bytes)
     return await anyio.to_thread.run_sync(validate_body, body, state.settings.max_samples_per_batch)

@@ -11,7 +11,7 @@ from fastapi.responses import StreamingResponse
 
 from service.batch import parse_and_prepare
 from service.formats import MEDIA_TYPES, Format
-from service.limits import read_body
+from service.limits import JSON_BODY_TYPES, read_body, require_content_type
 from service.negotiation import negotiate
 from service.routes import problem_responses
 from service.state import ServiceState, get_state
@@ -48,7 +48,7 @@ _OK: dict[int | str, dict[str, Any]] = {
     description="Content negotiation by Accept (application/json, text/csv, application/x-ndjson, "
                 "application/x-npy) or the `format` query parameter, which wins.",
     response_class=StreamingResponse,
-    responses={**_OK, **problem_responses(400, 406, 413, 422)},
+    responses={**_OK, **problem_responses(400, 406, 413, 415, 422)},
     openapi_extra=SCENARIO_BODY,
 )
 async def create_simulation(
@@ -56,6 +56,7 @@ async def create_simulation(
     state: State,
     format: Annotated[Format | None, Query(description="json, csv, ndjson or npy; overrides Accept")] = None,
 ) -> StreamingResponse:
+    require_content_type(request, JSON_BODY_TYPES)
     fmt = negotiate(format, request.headers.get("accept"))
     body = await read_body(request, state.settings.max_message_bytes)
     batch = await anyio.to_thread.run_sync(partial(

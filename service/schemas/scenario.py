@@ -51,6 +51,8 @@ SlopeLimit = Annotated[float, Field(ge=MIN_SLOPE_LIMIT, le=MAX_MAGNITUDE)]
 Tau = Annotated[float, Field(ge=MIN_TAU_S, le=MAX_TAU_S)]
 Duration = Annotated[float, Field(gt=0, le=1e8, description="seconds, > 0")]
 Frequency = Annotated[float, Field(gt=0, le=1e5, description="Hz, > 0")]
+MIN_SAMPLE_RATE_HZ = 1e-3  # a sample every 1000 s at least: 1 / rate stays far from overflow
+SampleRate = Annotated[float, Field(ge=MIN_SAMPLE_RATE_HZ, le=1e5, description="Hz")]
 TimeS = Annotated[float, Field(ge=-1e9, le=1e9)]  # a recorded time stamp, s
 # A JSON array for a fixed-length tuple (strict=False on the tuple only: its items stay
 # strict), since documents are validated from parsed Python objects (lists).
@@ -158,7 +160,7 @@ class OdrSettings(Strict):
     """Another chip's output (its internal filters are not emulated): ideal sampling at its
     output data rate, then its ADC at the full-scale ranges chosen here."""
 
-    odr_hz: float = Field(gt=0, le=32_000, description="output data rate, Hz (at most 32 kHz)")
+    odr_hz: float = Field(ge=MIN_SAMPLE_RATE_HZ, le=32_000, description="output data rate, Hz (<= 32 kHz)")
     gyro_range_dps: float = Field(default=250.0, gt=0, le=MAX_MAGNITUDE,
                                   description="full-scale range, one of the chip's")
     accel_range_g: float = Field(default=2.0, gt=0, le=MAX_MAGNITUDE,
@@ -183,7 +185,7 @@ class Sensor(Strict):
                     "output samples would correlate); 'ideal': the analog signal sampled at "
                     "ideal_rate_hz")
     chip: ChipSettings | None = Field(default=None, description="register settings (the chip samplings)")
-    ideal_rate_hz: Frequency | None = Field(default=None, description="sample rate (sampling 'ideal' only)")
+    ideal_rate_hz: SampleRate | None = Field(default=None, description="sample rate (sampling 'ideal' only)")
     odr: OdrSettings | None = Field(
         default=None,
         description="output rate and ranges of a chip other than the MPU-6050 (sampling 'chip')")
@@ -508,7 +510,7 @@ class WarmupTemp(Strict):
     type: Literal["warmup"]
     ambient_degc: TempDegC
     rise_degc: Num
-    tau_s: Positive
+    tau_s: Tau
 
 
 class TableTemp(Strict):
@@ -573,7 +575,7 @@ class InlineRecording(Strict):
     playback starts at a seeded offset and wraps; its rate must equal the output rate."""
 
     type: Literal["inline_recording"]
-    rate_hz: Frequency
+    rate_hz: SampleRate
     units: Literal["counts", "si"]
     gyro_range_dps: Literal[250, 500, 1000, 2000] = 250
     accel_range_g: Literal[2, 4, 8, 16] = 2

@@ -24,7 +24,7 @@ from starlette.websockets import WebSocket
 from service.batch import convert
 from service.convert import start_simulation
 from service.metrics import Metrics
-from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
+from service.problems import FieldError, ProblemError, ScenarioError, escape_pointer_token, scenario_problem
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from service.settings import Settings
 from service.ws.common import (
@@ -150,9 +150,10 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
         extra = sorted(set(doc) - {"type", "id"})
         if extra or kind not in ("pause", "resume", "stop", "ping"):
             what = f"unknown member {extra[0]!r}" if extra else f"unknown control message type {kind!r}"
-            raise CloseRequest.from_problem(ProblemError(
-                422, "invalid-message", f"/{extra[0] if extra else 'type'}: {what}; control messages are "
-                                        "pause, resume, stop and ping (with an optional id)"))
+            pointer = f"/{escape_pointer_token(extra[0])}" if extra else "/type"
+            detail = f"{what}; control messages are pause, resume, stop and ping (with an optional id)"
+            raise CloseRequest.from_problem(ProblemError(422, "invalid-message", f"{pointer}: {detail}",
+                                                         [FieldError(detail=detail, pointer=pointer)]))
         if kind == "pause":
             await stream.pause()
         elif kind == "resume":
