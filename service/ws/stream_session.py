@@ -149,8 +149,15 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
         kind = doc.get("type")
         extra = sorted(set(doc) - {"type", "id"})
         if extra or kind not in ("pause", "resume", "stop", "ping"):
-            what = f"unknown member {extra[0]!r}" if extra else f"unknown control message type {kind!r}"
-            pointer = f"/{escape_pointer_token(extra[0])}" if extra else "/type"
+            # the type first: which members are known depends on it
+            bad_type = kind not in ("pause", "resume", "stop", "ping")
+            if not bad_type:
+                what = f"unknown member {extra[0]!r}"
+            elif kind == "start":
+                what = "the stream has started already"
+            else:
+                what = f"unknown control message type {kind!r}"
+            pointer = "/type" if bad_type else f"/{escape_pointer_token(extra[0])}"
             detail = f"{what}; control messages are pause, resume, stop and ping (with an optional id)"
             raise CloseRequest.from_problem(ProblemError(422, "invalid-message", f"{pointer}: {detail}",
                                                          [FieldError(detail=detail, pointer=pointer)]))
