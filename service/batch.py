@@ -12,7 +12,13 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from service.convert import ConvertedScenario, parse_scenario, scenario_to_config, start_simulation
+from service.convert import (
+    ConvertedScenario,
+    block_error,
+    parse_scenario,
+    scenario_to_config,
+    start_simulation,
+)
 from service.formats import MEDIA_TYPES, Encoder, Format, encoder_for
 from service.prefetch import Prefetch
 from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
@@ -92,10 +98,8 @@ def prepare_batch(
     try:
         sim = start_simulation(conv)
         first = sim.read_block()
-    except ScenarioError as exc:
-        raise scenario_problem(exc) from None
-    except ValueError as exc:
-        raise scenario_problem(ScenarioError("", str(exc))) from None
+    except ValueError as exc:  # a ScenarioError, or the core's (non-finite samples: block_error)
+        raise scenario_problem(block_error(exc)) from None
     blocks = Prefetch(itertools.chain([] if first is None else [first], sim.blocks()))
     enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
     return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n)

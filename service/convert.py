@@ -36,7 +36,7 @@ from sim_core.ideal import Mounting
 from sim_core.noise import NoiseRecording
 from sim_core.presets import load_preset
 from sim_core.recordings import packaged_recording, to_noise_recording
-from sim_core.simulation import IdealSampling, Sampler, Simulation, SimulationConfig
+from sim_core.simulation import IdealSampling, NonFiniteOutputError, Sampler, Simulation, SimulationConfig
 
 
 class ConvertedScenario(NamedTuple):
@@ -532,3 +532,20 @@ def start_simulation(converted: ConvertedScenario) -> Simulation:
     """A Simulation of the converted scenario (ValueErrors from the core -> ScenarioError)."""
     with at(""):
         return Simulation(converted.config, seed=converted.seed)
+
+
+# the part of the document that each of the core's block arrays comes from
+_PART_OF = {"q_nb": "/motion", "omega_true_rad_s": "/motion", "f_true_m_s2": "/motion",
+            "temp_degc": "/temperature", "gyro_rad_s": "/sensor/gyro", "accel_m_s2": "/sensor/accel"}
+
+
+def block_error(exc: ValueError) -> ScenarioError:
+    """A ValueError raised while generating samples, as a ScenarioError: non-finite samples
+    point at the part of the document that fed the first array at fault (the motion feeds
+    the sensor, so a non-finite truth points at /motion, a non-finite gyro with a finite
+    truth at /sensor/gyro, whose error terms made it so)."""
+    if isinstance(exc, ScenarioError):
+        return exc
+    if isinstance(exc, NonFiniteOutputError):
+        return ScenarioError(_PART_OF.get(exc.quantities[0], ""), str(exc))
+    return ScenarioError("", str(exc))

@@ -258,6 +258,26 @@ class Resume:
     accel_state: Any
 
 
+class NonFiniteOutputError(ValueError):
+    """A block came out with NaN or infinite values: some parameter is too large for the
+    float64 arithmetic of the model (an overflow), so the run cannot go on. ``quantities``
+    names the block's arrays at fault, in pipeline order (motion, temperature, sensor)."""
+
+    def __init__(self, quantities: tuple[str, ...], index0: int) -> None:
+        super().__init__(f"the simulation gave non-finite {', '.join(quantities)} in the block from "
+                         f"sample {index0}: a parameter too large for float64 arithmetic")
+        self.quantities = quantities
+        self.index0 = index0
+
+
+def _check_finite(index0: int, arrays: tuple[tuple[str, Array], ...]) -> None:
+    """Raise NonFiniteOutputError if any array has a NaN or inf (one pass over each array:
+    a few percent of a block's generation time)."""
+    bad = tuple(name for name, a in arrays if not np.isfinite(a).all())
+    if bad:
+        raise NonFiniteOutputError(bad, index0)
+
+
 def check_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed <= MAX_SEED:
         raise ValueError(f"seed must be an integer in [0, 2^63 - 1], got {seed!r}")
@@ -356,6 +376,8 @@ class Simulation:
         rec = cfg.imu.recording
         if rec is not None:
             a_add, g_add = rec.playback(self._playback_offset, index0, self.block_samples)
+        _check_finite(index0, (("q_nb", kin.q_nb), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
+                               ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
         dig, self._sampler_state = cfg.sampling.digitise(
             self._sampler_state, gyro, accel, g_add, a_add, temp[out_sel])
         self._block_index += 1

@@ -373,3 +373,41 @@ def test_gauss_markov_allan_variance_stays_positive_far_below_its_correlation_ti
     x = np.logspace(-12, -5, 50)
     got = gauss_markov_avar(x * 10.0, 1.0, 10.0)
     np.testing.assert_allclose(got, (2.0 / 3.0) * x, rtol=1e-5)
+
+
+# ------------------------------------------------- the backstop: non-finite blocks
+
+def _converted(doc: dict[str, Any]) -> Any:
+    return scenario_to_config(parse_scenario(json.dumps(doc)))
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.parametrize(("change", "quantity", "pointer"), [
+    # a lever arm of 1e307 m at 17 rad/s: omega^2 r = 3e309 m/s^2 overflows the truth itself
+    ("mounting", "f_true_m_s2", "/motion"),
+    # a gyro nonlinearity of 1e300 per rad/s at 17 rad/s: 3e302 rad/s, times a scale of 1e6: > 1.8e308
+    ("gyro", "gyro_rad_s", "/sensor/gyro"),
+])
+def test_non_finite_samples_are_refused_and_pointed_at_their_part(change: str, quantity: str,
+                                                                  pointer: str) -> None:
+    # The schema's bounds keep every document away from this (the walk above); the config is
+    # broken past them by hand to check the backstop that catches a future hole.
+    import dataclasses
+
+    from service.convert import block_error
+    from sim_core.ideal import Mounting
+    from sim_core.simulation import NonFiniteOutputError, Simulation
+    conv = _converted({"version": 1, "duration_s": 0.01,
+                       "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 1000.0}}})
+    cfg = conv.config
+    if change == "mounting":
+        cfg = dataclasses.replace(cfg, mounting=Mounting(sensor_euler_rad=(0.0, 0.0, 0.0),
+                                                         lever_arm_b_m=(1e307, 0.0, 0.0)))
+    else:
+        gyro = dataclasses.replace(cfg.imu.gyro, nonlinearity_per_rad_s=(1e300, 1e300, 1e300),
+                                   scale_error=(1e6, 1e6, 1e6))
+        cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, gyro=gyro))
+    with pytest.raises(NonFiniteOutputError) as info:
+        Simulation(cfg, seed=0).read_block()
+    assert info.value.quantities[0] == quantity
+    assert block_error(info.value).pointer == pointer

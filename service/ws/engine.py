@@ -47,9 +47,9 @@ import anyio
 import anyio.to_thread
 import orjson
 
-from service.convert import ConvertedScenario
+from service.convert import ConvertedScenario, block_error
 from service.metrics import Metrics
-from service.problems import ProblemError, ScenarioError, scenario_problem
+from service.problems import ProblemError, scenario_problem
 from service.ws.common import POLICY, CloseRequest
 from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
 from service.ws.messages import StreamOptions, nest_problem
@@ -627,8 +627,8 @@ class StreamEngine:
                                  else s.source.block_seconds)
                 frames = s.source.produce(want, 0) if kind == PRIME else []
                 out.append((s, kind, frames, None))
-            except (ScenarioError, ValueError) as exc:  # the core refused the scenario at its first block
-                err = exc if isinstance(exc, ScenarioError) else ScenarioError("", str(exc))
+            except ValueError as exc:  # the core refused the scenario at its first block
+                err = block_error(exc)
                 problem = nest_problem(scenario_problem(err), "/scenario")
                 out.append((s, kind, [], CloseRequest.from_problem(problem)))
             except Exception as exc:
