@@ -290,6 +290,30 @@ def test_bad_first_message(srv: LiveServer, case: WsCase) -> None:
         _check(*_error_then_close(ws), case)
 
 
+DEVICE_CASES: list[WsCase] = [
+    WsCase("device: underflowing scenario in open (was 1011)", [json.dumps({"type": "open", "scenario": {
+        "version": 1, "duration_s": 1, "motion": {"attitude": {"type": "body_rates", "rate_x": {"segments": [
+            {"type": "ramp_to", "target_dps": 10, "accel_limit_dps2": 5e-324}]}}}}})],
+           "invalid-scenario", "/scenario/motion/attitude/rate_x/segments/0/accel_limit_dps2"),
+    WsCase("device: ramp too short, the document's names", [json.dumps({"type": "open", "scenario": {
+        "version": 1, "duration_s": 1, "motion": {"attitude": {"type": "body_rates", "rate_x": {"segments": [
+            {"type": "ramp_to", "target_dps": 10, "accel_limit_dps2": 1, "duration_s": 1}]}}}}})],
+           "invalid-scenario", "/scenario/motion/attitude/rate_x/segments/0/duration_s"),
+    WsCase("device: unknown member in open", [json.dumps({"type": "open", "clock_hz": 1})], "invalid-message",
+           "/clock_hz"),
+]
+
+
+@pytest.mark.parametrize("case", DEVICE_CASES, ids=[c.name for c in DEVICE_CASES])
+def test_bad_device_open(srv: LiveServer, case: WsCase) -> None:
+    with open_ws(srv, "/v1/devices/mpu6050") as ws:
+        for m in case.messages:
+            ws.send(m)
+        problem, code = _error_then_close(ws)
+        _check(problem, code, case)
+        assert "slope_limit" not in problem["detail"]
+
+
 @pytest.mark.parametrize("case", CONTROL_CASES, ids=[c.name for c in CONTROL_CASES])
 def test_bad_control_message(srv: LiveServer, case: WsCase) -> None:
     with open_ws(srv) as ws:
