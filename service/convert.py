@@ -203,6 +203,8 @@ def _refined(pointer: str, msg: str, table: Mapping[str, str], refine: bool) -> 
     f = _FIELD.match(msg)
     if f and f.group(1) in table:
         name = table[f.group(1)]
+        if pointer.endswith("/" + name):
+            return pointer  # the context is that member already
         ptr = f"{pointer}/{name}"
         idx = re.search(re.escape(f.group(1)) + r"\[(\d+)\]", msg)
         if idx:
@@ -463,7 +465,7 @@ def _sampler(doc: Scenario, chip: str) -> Sampler:
     s = doc.sensor
     if s.sampling == "ideal":
         assert s.ideal_rate_hz is not None
-        with at("/sensor/ideal_rate_hz"):
+        with at("/sensor/ideal_rate_hz", names={"fs_hz": "ideal_rate_hz"}):
             return IdealSampling(fs_hz=s.ideal_rate_hz)
     if chip != "mpu6050":
         assert s.odr is not None  # the document's validator insists
@@ -481,13 +483,14 @@ def _sampler(doc: Scenario, chip: str) -> Sampler:
             return OdrChain(spec=spec, odr_hz=s.odr.odr_hz, gyro_range_code=codes["gyro_range_dps"],
                             accel_range_code=codes["accel_range_g"], clock_error_ppm=s.odr.clock_error_ppm)
     c = s.chip or doc_models.ChipSettings()
-    with at("/sensor/chip"):
+    registers = ("fs_sel", "afs_sel", "dlpf_cfg", "smplrt_div", "clock_error_ppm")
+    with at("/sensor/chip", fields=registers):
         settings = Mpu6050Settings(fs_sel=c.fs_sel, afs_sel=c.afs_sel, dlpf_cfg=c.dlpf_cfg,
                                    smplrt_div=c.smplrt_div)
     if s.sampling == "chip_fast":
         with at("/sensor/sampling"):
             return Mpu6050FastChain(settings=settings, clock_error_ppm=c.clock_error_ppm)
-    with at("/sensor/chip"):
+    with at("/sensor/chip", fields=registers):
         return Mpu6050Chain(settings=settings, clock_error_ppm=c.clock_error_ppm)
 
 

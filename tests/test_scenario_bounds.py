@@ -359,6 +359,14 @@ def test_at_renames_and_points_at_the_named_member() -> None:
     with pytest.raises(ScenarioError) as info, at("/m", True, names={"slope_limit": "jerk_limit_m_s3"}):
         raise ValueError("segments[3].duration_s = 1 is too short at slope_limit 2")
     assert info.value.pointer == "/m/segments/3/duration_s" and "jerk_limit_m_s3" in info.value.detail
+    # a context that is the member already is not extended
+    with pytest.raises(ScenarioError) as info, at("/sensor/ideal_rate_hz", names={"fs_hz": "ideal_rate_hz"}):
+        raise ValueError("fs_hz must be in (0, 100000], got 0.0")
+    assert info.value.pointer == "/sensor/ideal_rate_hz"
+    assert info.value.detail.startswith("ideal_rate_hz must")
+    with pytest.raises(ScenarioError) as info, at("/sensor/chip", fields=("clock_error_ppm",)):
+        raise ValueError("clock_error_ppm must be within +/-50000, got 6e4")
+    assert info.value.pointer == "/sensor/chip/clock_error_ppm"
     # a name inside a longer word is not renamed
     with pytest.raises(ScenarioError) as info, at("", names={"slope": "rate_dps"}):
         raise ValueError("slope_limit and slope")
