@@ -425,6 +425,18 @@ def test_a_vanishing_client_frees_its_stream_at_once(srv):
     assert srv.app.state.stream_engine.active == 0
 
 
+@pytest.mark.parametrize(("seq", "elapsed_s", "expected"), [
+    (10, 1.0, 19),  # 1 s at 1000 samples/s in frames of 50: frame 19 ends at 1.0 s, the one due now
+    (10, 0.1, 11),  # the frame due now is behind seq: still skip past seq itself
+    (10, 100.0, 99),  # past the stream's end: the last frame (99 of 100), never beyond
+    (99, 100.0, 99),  # at the last frame: nothing to skip (the wedge looped here for ever)
+])
+def test_skip_target(seq, elapsed_s, expected):
+    from service.ws.engine import skip_target
+
+    assert skip_target(seq, elapsed_s, 1000.0, 50, 100) == expected
+
+
 # ------------------------------------------------------------------ refusals and limits
 
 SMALL = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}

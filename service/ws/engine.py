@@ -442,10 +442,13 @@ class Stream:
                             why = (f"the client is {late:.3f} s behind; the queue holds {max_lag:.3f} s "
                                    "(policy 'close')")
                             raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
-                        elapsed = loop.time() - self.t0 - self.paused_total
-                        due_seq = int(elapsed * per_s // f) - 1
-                        self.skip_until = min(p.n_frames - 1, max(seq + 1, due_seq))
-                        continue  # the frame (and every other one before skip_until) goes next turn
+                        target = skip_target(seq, loop.time() - self.t0 - self.paused_total, per_s, f,
+                                             p.n_frames)
+                        if target > seq:
+                            self.skip_until = target
+                            continue  # the frame (and every other one before skip_until) goes next turn
+                        # the last frame is never skipped: it goes now, late (nothing is left to skip;
+                        # looping back to it again would spin on the event loop for ever)
                 if seq != self._expected_seq:
                     await self._report_gap(seq, first)
                 async with self._lock:
@@ -486,6 +489,16 @@ class Stream:
                 "elapsed_s": round(self._loop.time() - self.t0, 6),
                 "paused_total_s": round(self.paused_total, 6),
                 "lateness_s": self.lateness.summary()}
+
+
+def skip_target(seq: int, elapsed_s: float, samples_per_s: float, samples_per_frame: int,
+                n_frames: int) -> int:
+    """The first frame a real-time stream sends after falling behind at frame ``seq``,
+    ``elapsed_s`` (stream clock, pauses excluded) after its start: the frame due now, and
+    never past the last one (which is always sent, so a client sees the stream end). A
+    result equal to ``seq`` means there is nothing to skip: send ``seq`` (late)."""
+    due_seq = int(elapsed_s * samples_per_s // samples_per_frame) - 1
+    return max(seq, min(n_frames - 1, max(seq + 1, due_seq)))
 
 
 def _resolve(fut: asyncio.Future[None]) -> None:
