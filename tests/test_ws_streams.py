@@ -437,6 +437,31 @@ def test_skip_target(seq, elapsed_s, expected):
     assert skip_target(seq, elapsed_s, 1000.0, 50, 100) == expected
 
 
+def _source(duration_s: float) -> Any:
+    from service.batch import convert
+    from service.convert import start_simulation
+    from service.ws.engine import FrameSource
+    from service.ws.frames import wire_columns
+
+    conv = convert(parse_scenario(json.dumps({"version": 1, "duration_s": duration_s, "seed": 3})))
+    return FrameSource(start_simulation(conv), wire_columns(conv.output, "binary", "float64"), "binary", 50,
+                       lambda n: None)
+
+
+def test_produce_stops_at_its_deadline_and_resumes_where_it_stopped():
+    """A long skip (a stream far behind) is done a block at a time past the deadline, over
+    several calls, and ends in the same frames as one call without a deadline."""
+    whole = _source(12.0).produce(5, skip_until=1900)  # 96 000 samples at 8 kHz: 1920 frames, 3 blocks
+    src = _source(12.0)
+    calls, got = 0, []
+    while len(got) < 5:
+        got += src.produce(5 - len(got), skip_until=1900, deadline=0.0)  # always past its deadline
+        calls += 1
+    assert calls > 2  # several blocks to generate: one per call past the deadline
+    assert [f[0] for f in got] == [f[0] for f in whole] == [1900, 1901, 1902, 1903, 1904]
+    assert [f[3] for f in got] == [f[3] for f in whole]  # the same bytes
+
+
 # ------------------------------------------------------------------ refusals and limits
 
 SMALL = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}

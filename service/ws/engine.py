@@ -123,15 +123,21 @@ class FrameSource:
             if not self.generate():  # pragma: no cover - n_frames follows n_samples
                 raise RuntimeError(f"the simulation ended {need - self.buffer.rows} samples early")
 
-    def produce(self, max_frames: int, skip_until: int) -> list[Frame]:
+    def produce(self, max_frames: int, skip_until: int, deadline: float = math.inf) -> list[Frame]:
         """Up to ``max_frames`` next frames; frames numbered below ``skip_until`` are passed
-        over (their samples computed, not encoded) and do not count."""
+        over (their samples computed, not encoded) and do not count. No new block is started
+        after ``deadline`` (``time.perf_counter``) once one frame was made or skipped: a stream
+        far behind (a long skip) gets the rest in later rounds instead of holding the
+        generation thread - and the GIL - for seconds."""
         out: list[Frame] = []
         f = self.frame_samples
+        start_seq = self.next_seq
         while len(out) < max_frames and not self.exhausted:
             seq = self.next_seq
             first = seq * f
             n = min(f, self.n_samples - first)
+            if self.buffer.rows < n and seq > start_seq and time.perf_counter() > deadline:
+                break
             self._rows(n)
             self.next_seq += 1
             if seq < skip_until:
@@ -620,8 +626,11 @@ class StreamEngine:
         first ones and next ones ahead of need) in order of need for about WORK_BUDGET_S."""
         out: list[Result] = []
         for s, kind, want in topups:
+            if s.closed:  # the client left while the round was planned
+                continue
             try:
-                out.append((s, kind, s.source.produce(want, s.skip_until), None))
+                deadline = time.perf_counter() + WORK_BUDGET_S
+                out.append((s, kind, s.source.produce(want, s.skip_until, deadline), None))
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
                 out.append((s, kind, [], exc))
