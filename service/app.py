@@ -9,6 +9,7 @@ from contextlib import asynccontextmanager
 from http import HTTPStatus
 from typing import Any
 
+import anyio
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
@@ -23,6 +24,7 @@ from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
 from service.state import ServiceState
+from service.ws.common import DRAIN_STATE_KEY, GoingAway
 from service.ws.engine import StreamEngine
 from sim_core import MODEL_VERSION
 
@@ -109,18 +111,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     log.setLevel(logging.DEBUG if settings.log_level == "trace" else settings.log_level.upper())
     state = ServiceState(settings=settings)
 
+    going_away = GoingAway()
+
+    async def drain(within_s: float) -> None:
+        """Shutdown, first step (see service/ws/server.py ImutwinServer): /readyz turns 503,
+        WebSocket sessions end (``end``, close 1001) and new ones are refused; returns once
+        they have closed, or after ``within_s``."""
+        state.ready = False
+        going_away.begin()
+        deadline = anyio.current_time() + within_s
+        while (state.streams.held or state.devices.held) and anyio.current_time() < deadline:
+            await anyio.sleep(0.02)
+
     @asynccontextmanager
-    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:
-            yield
-        finally:
+            yield {DRAIN_STATE_KEY: drain}  # the ASGI lifespan state: how a server reaches drain()
+        finally:  # a server that shuts the app down without drain() first: sessions still end
             state.ready = False
+            going_away.begin()
 
     app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan)
     app.state.imutwin = state
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
+    app.state.going_away = going_away  # WebSocket sessions end when the app shuts down
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
               devices.router, dashboard.router, recordings.router):
         app.include_router(r)

@@ -1,6 +1,6 @@
 """``imutwin``: serve the API, simulate offline, list presets, print the OpenAPI document.
 
-    imutwin serve [--host H] [--port P] [--log-level L]
+    imutwin serve [--host H] [--port P] [--log-level L] [--shutdown-grace-s S]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
@@ -27,7 +27,8 @@ from pydantic import ValidationError
 from service.formats import FORMATS, Format, format_from_filename
 from service.problems import ProblemError
 
-_ENV_FLAGS = {"host": "IMUTWIN_HOST", "port": "IMUTWIN_PORT", "log_level": "IMUTWIN_LOG_LEVEL"}
+_ENV_FLAGS = {"host": "IMUTWIN_HOST", "port": "IMUTWIN_PORT", "log_level": "IMUTWIN_LOG_LEVEL",
+              "shutdown_grace_s": "IMUTWIN_SHUTDOWN_GRACE_S"}
 
 
 def _print_problem(exc: ProblemError, where: str) -> None:
@@ -59,16 +60,22 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import gc
 
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
-    from service.ws.server import uvicorn_ws_options
+    from service.ws.server import server_class, uvicorn_options
 
     # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
     # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
     gc.freeze()
-    # the WebSocket options (deflate only on request, max_message_bytes) come from the settings
-    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                log_level=settings.log_level, proxy_headers=False, server_header=False,
-                **uvicorn_ws_options(settings))
-    return 0
+    # the WebSocket options (deflate only on request, max_message_bytes) and the shutdown grace
+    # come from the settings; the server class ends WebSocket sessions first on SIGTERM
+    config = uvicorn.Config("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                            log_level=settings.log_level, proxy_headers=False, server_header=False,
+                            **uvicorn_options(settings))
+    server = server_class()(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:  # pragma: no cover - as uvicorn.run does
+        pass
+    return 0 if server.started else 1
 
 
 class Progress:
@@ -237,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
     s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
     s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    s.add_argument("--shutdown-grace-s", dest="shutdown_grace_s", type=float,
+                   help="after SIGTERM, seconds running requests may take to finish "
+                        "(IMUTWIN_SHUTDOWN_GRACE_S, default 10)")
     s.set_defaults(func=cmd_serve)
 
     m = sub.add_parser("simulate", help="run a scenario offline and write the batch to a file")

@@ -42,6 +42,7 @@ PROBLEM_TYPES: dict[str, str] = {
     "client-too-slow": "The client reads the stream too slowly",
     "paused-too-long": "The stream was paused for too long",
     "device-time-limit": "The device session reached its time limit",
+    "device-idle": "The device session received no request for too long",
     "not-ready": "The service is not ready",
     "http-error": "HTTP error",
     "internal": "Internal server error",

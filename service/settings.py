@@ -49,6 +49,14 @@ class Settings(BaseSettings):
        default_factory=list,
         description="origins allowed by CORS: a JSON list or comma-separated ('*' for any)")
     log_level: LogLevel = Field(default="info", description="uvicorn and service log level")
+    # shutdown and idle sessions (issue 9): keep these together
+    shutdown_grace_s: float = Field(
+        default=10.0, ge=0, le=3600, allow_inf_nan=False,
+        description="after SIGTERM, seconds running requests may take to finish (streams and device "
+                    "sessions end at once with close 1001); then the rest is cancelled")
+    device_idle_timeout_s: float = Field(
+        default=60.0, gt=0, le=86400, allow_inf_nan=False,
+        description="a device session that receives no request for this long is closed (1008 device-idle)")
 
     @field_validator("log_level", mode="before")
     @classmethod

@@ -6,10 +6,14 @@ they end, and shuts down on SIGTERM within its grace period.
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from typing import Any
 
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 from tests.served import Served, cpu_seconds, served
@@ -80,3 +84,85 @@ def test_a_reader_still_behind_at_the_last_frame_does_not_wedge_the_server(tmp_p
             probe.close()
         assert idle_cpu_fraction(s.proc.pid) < 0.3  # idle: about 1 %; 0.3 leaves room for a GC or a log line
         s.terminate(within_s=15.0)
+
+
+# ------------------------------------------------------------------------------- shutdown
+
+LONG_1K = {"version": 1, "duration_s": 600.0, "seed": 1, "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 0}}}
+
+
+# the stalled stream sends ~4.5 MB/s (250 frames of ~18 KB): after 3 s the kernel's buffers
+# (a few MB on loopback) are full and the server's sends wait for a drain that never comes
+STALL_S = 3.0
+
+
+@contextmanager
+def stalled_stream(s: Served) -> Iterator[socket.socket]:
+    """A stream whose client never reads anything after the handshake (a raw socket with a
+    4 KiB receive buffer): the server's sends block once the socket buffers are full."""
+    with socket.create_connection(("127.0.0.1", s.port), timeout=RECV_S) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        sock.sendall(f"GET /v1/streams HTTP/1.1\r\nHost: 127.0.0.1:{s.port}\r\nUpgrade: websocket\r\n"
+                     "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                     "Sec-WebSocket-Version: 13\r\n\r\n".encode())
+        head = b""
+        while b"\r\n\r\n" not in head:
+            head += sock.recv(1)  # byte by byte: nothing past the 101 response is read
+        assert head.startswith(b"HTTP/1.1 101"), head
+        payload = json.dumps({"type": "start", "scenario": {**BEHIND_8K, "duration_s": 600.0},
+                              "options": {**BEHIND_OPTIONS, "speed": 1.0}}).encode()
+        assert len(payload) < 65536  # a 16-bit length, a zero masking key (RFC 6455 5.2)
+        sock.sendall(bytes([0x81, 0x80 | 126]) + len(payload).to_bytes(2, "big") + b"\0\0\0\0" + payload)
+        yield sock
+
+
+def test_sigterm_ends_streams_and_device_sessions_with_1001_and_exits_within_the_grace(tmp_path):
+    grace_s = 5.0
+    with ExitStack() as stack:
+        s = stack.enter_context(served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": str(grace_s)}))
+        stream = stack.enter_context(connect(s.ws("/v1/streams"), open_timeout=RECV_S, compression=None,
+                                             max_size=2**22))
+        st = start(stream, LONG_1K, {"format": "binary"})
+        device = stack.enter_context(connect(s.ws("/v1/devices/mpu6050"), open_timeout=RECV_S))
+        device.send(json.dumps({"type": "open"}))
+        assert json.loads(device.recv(timeout=RECV_S))["type"] == "ready"
+        for _ in range(3):  # the stream runs
+            assert isinstance(stream.recv(timeout=RECV_S), bytes)
+        took = s.terminate(within_s=grace_s + 5.0)  # the hard exit is grace + 5 s: this is the graceful path
+        end = None
+        try:
+            while True:
+                m = stream.recv(timeout=RECV_S)
+                if isinstance(m, str):
+                    end = json.loads(m)
+        except ConnectionClosed as exc:
+            assert exc.rcvd is not None and exc.rcvd.code == 1001, exc
+            assert "shutting down" in exc.rcvd.reason
+        assert end is not None and end["type"] == "end" and end["reason"] == "shutdown", end
+        assert end["stream_id"] == st["stream_id"] and end["frames_sent"] >= 3
+        got = []
+        try:
+            while True:
+                got.append(json.loads(device.recv(timeout=RECV_S)))
+        except ConnectionClosed as exc:
+            assert exc.rcvd is not None and exc.rcvd.code == 1001, exc
+        assert got and got[-1]["type"] == "end" and got[-1]["reason"] == "shutdown", got
+        assert took < grace_s  # nothing had to wait for the grace period
+        assert "Traceback" not in s.log() and "still running" not in s.log(), s.log()
+
+
+def test_a_stalled_client_delays_shutdown_at_most_the_grace_and_a_second_sigterm_forces_exit(tmp_path):
+    grace_s = 3.0
+    with served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": str(grace_s)}) as s:
+        with stalled_stream(s):
+            time.sleep(STALL_S)
+            took = s.terminate(within_s=grace_s + 5.0)
+        assert took < grace_s + 5.0
+    with served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": "60"}) as s:
+        with stalled_stream(s):
+            time.sleep(STALL_S)
+            s.proc.send_signal(signal.SIGTERM)
+            time.sleep(1.0)
+            assert s.proc.poll() is None  # still waiting for the stalled client (up to 60 s)
+            took = s.terminate(within_s=10.0)  # the second signal: no more waiting
+        assert took < 10.0

@@ -28,14 +28,18 @@ from service.state import get_state
 from service.ws.common import (
     NORMAL,
     CloseRequest,
+    GoingAway,
     Gone,
     Sender,
+    ShutdownMessage,
+    close_with,
     first_message,
     origin_problem,
     parse_object,
     receive,
     refuse,
     run_session,
+    shutting_down,
     watchdog,
 )
 from service.ws.devices import (
@@ -67,7 +71,8 @@ async def device_socket(websocket: WebSocket, chip: str) -> None:
         more = " (a preset exists, its register map is not emulated yet)" if chip in KNOWN_UNEMULATED else ""
         problem = ProblemError(404, "not-found", f"no register-level device {chip!r}{more}; emulated: "
                                                  f"{', '.join(CHIPS)}")
-    problem = problem or origin_problem(websocket, state.settings)
+    going_away: GoingAway = websocket.app.state.going_away
+    problem = problem or origin_problem(websocket, state.settings) or shutting_down(going_away)
     if problem is None:
         try:
             state.devices.acquire()
@@ -79,14 +84,27 @@ async def device_socket(websocket: WebSocket, chip: str) -> None:
     state.metrics.active_devices.add(1)
     try:
         await websocket.accept()
-        await serve_device(websocket, chip, state.settings, state.metrics)
+        await serve_device(websocket, chip, state.settings, state.metrics, going_away)
     finally:
         state.metrics.active_devices.add(-1)
         state.devices.release()
 
 
-async def serve_device(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics) -> None:
-    await run_session(websocket, _serve(websocket, chip, settings, metrics), log, "device session")
+async def serve_device(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics,
+                       going_away: GoingAway) -> None:
+    farewell: ShutdownMessage = {}
+    await run_session(websocket, _serve(websocket, chip, settings, metrics, farewell), log, "device session",
+                      going_away, farewell)
+
+
+def _end_message(session: DeviceSession, reason: str, time_limit_s: float) -> str:
+    return orjson.dumps({"type": "end", "reason": reason, "time_limit_s": time_limit_s,
+                         "t_s": session.device.now_s, "samples_taken": session.device.samples_taken}).decode()
+
+
+def idle_problem(idle_s: float) -> ProblemError:
+    return ProblemError(408, "device-idle", f"no request for {idle_s:g} s; idle device sessions are closed "
+                                            "(setting IMUTWIN_DEVICE_IDLE_TIMEOUT_S)")
 
 
 def _build(
@@ -119,18 +137,24 @@ def _build(
     return session, ready
 
 
-async def _serve(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics) -> None:
+async def _serve(websocket: WebSocket, chip: str, settings: Settings, metrics: Metrics,
+                 farewell: ShutdownMessage) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "open message")
     doc = parse_object(first, "the open message")
     session, ready = await anyio.to_thread.run_sync(partial(_build, chip, doc, settings, metrics))
     send = Sender(websocket)
     await send(orjson.dumps(ready).decode())
+    farewell["end"] = partial(_end_message, session, "shutdown", ready["time_limit_s"])
     outcome: dict[str, Any] = {}
+    idle_s = settings.device_idle_timeout_s
     lock = anyio.Lock()  # a background sync and a request never run the device at once
 
     async def requests() -> None:
         while True:
-            msg = await receive(websocket, REQUEST_BYTES)
+            with anyio.move_on_after(idle_s) as idle:
+                msg = await receive(websocket, REQUEST_BYTES)
+            if idle.cancelled_caught:  # an idle session holds a device slot: not for ever
+                raise CloseRequest.from_problem(idle_problem(idle_s))
             if isinstance(msg, bytes):
                 async with lock:
                     reply: str | bytes = await anyio.to_thread.run_sync(session.handle_binary, msg)
@@ -171,7 +195,6 @@ async def _serve(websocket: WebSocket, chip: str, settings: Settings, metrics: M
     exc = outcome.get("exc")
     if exc is not None:
         raise exc
-    await send(orjson.dumps({"type": "end", "reason": "time_limit", "time_limit_s": ready["time_limit_s"],
-                             "t_s": session.device.now_s, "samples_taken": session.device.samples_taken})
-               .decode())
-    await websocket.close(NORMAL, f"session time limit ({ready['time_limit_s']:g} s) reached")
+    limit = ready["time_limit_s"]
+    await close_with(websocket, CloseRequest(NORMAL, f"session time limit ({limit:g} s) reached"),
+                     _end_message(session, "time_limit", limit))

@@ -8,7 +8,7 @@ from starlette.websockets import WebSocket
 
 from service.problems import ProblemError
 from service.state import get_state
-from service.ws.common import origin_problem, refuse
+from service.ws.common import GoingAway, origin_problem, refuse, shutting_down
 from service.ws.engine import StreamEngine
 from service.ws.stream_session import serve_stream
 
@@ -20,7 +20,8 @@ async def stream_socket(websocket: WebSocket) -> None:
     state = get_state(websocket)
     engine: StreamEngine = websocket.app.state.stream_engine
     await websocket.receive()  # websocket.connect: the handshake request, not yet answered
-    problem = origin_problem(websocket, state.settings)
+    going_away: GoingAway = websocket.app.state.going_away
+    problem = origin_problem(websocket, state.settings) or shutting_down(going_away)
     if problem is None:
         try:
             state.streams.acquire()
@@ -31,6 +32,6 @@ async def stream_socket(websocket: WebSocket) -> None:
         return
     try:
         await websocket.accept()
-        await serve_stream(websocket, state.settings, state.metrics, engine)
+        await serve_stream(websocket, state.settings, state.metrics, engine, going_away)
     finally:
         state.streams.release()

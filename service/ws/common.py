@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -36,6 +37,42 @@ MAX_REASON_BYTES = 123  # RFC 6455 5.5: a control frame's payload is at most 125
 CONTROL_MESSAGE_BYTES = 4096  # after the first message, client messages are small
 START_TIMEOUT_S = 10.0  # the first message must come this soon after accept
 STALL_TIMEOUT_S = 15.0  # a client whose socket takes no message for this long is given up
+SHUTDOWN_REASON = "the server is shutting down"
+DRAIN_STATE_KEY = "imutwin.drain"  # lifespan state: the app's ``async drain(within_s)``
+
+
+class GoingAway:
+    """The app is shutting down: every WebSocket session ends (``end`` with reason
+    ``shutdown`` where the session has one, close 1001) and new ones are refused (503).
+
+    :meth:`begin` may be called from any thread (a signal handler, a test's thread); each
+    session's :meth:`scope` is cancelled on its own event loop."""
+
+    def __init__(self) -> None:
+        self.closing = False
+        self._scopes: set[tuple[asyncio.AbstractEventLoop, anyio.CancelScope]] = set()
+
+    def begin(self) -> None:
+        self.closing = True
+        for loop, scope in list(self._scopes):
+            try:
+                loop.call_soon_threadsafe(scope.cancel)
+            except RuntimeError:  # pragma: no cover - that loop has closed
+                pass
+
+    @contextmanager
+    def scope(self) -> Iterator[anyio.CancelScope]:
+        """A cancel scope cancelled when the app starts shutting down (at once if it has);
+        check ``cancelled_caught`` after it to tell a shutdown from the session's own end."""
+        with anyio.CancelScope() as scope:
+            entry = (asyncio.get_running_loop(), scope)
+            self._scopes.add(entry)
+            try:
+                if self.closing:
+                    scope.cancel()
+                yield scope
+            finally:
+                self._scopes.discard(entry)
 
 
 class Gone(Exception):
@@ -82,6 +119,13 @@ def origin_problem(websocket: WebSocket, settings: Settings) -> ProblemError | N
                         + " (setting IMUTWIN_CORS_ORIGINS)")
 
 
+def shutting_down(going_away: GoingAway) -> ProblemError | None:
+    """503 for a handshake that comes while the server shuts down."""
+    if not going_away.closing:
+        return None
+    return ProblemError(503, "not-ready", SHUTDOWN_REASON, headers={"Retry-After": "1"})
+
+
 async def refuse(websocket: WebSocket, problem: ProblemError) -> None:
     """Refuse the handshake with an HTTP problem response (a plain 403 if the server cannot
     send a response body)."""
@@ -98,30 +142,49 @@ def error_message(problem: ProblemError, path: str) -> str:
     return orjson.dumps({"type": "error", "problem": problem.body(instance=path)}).decode()
 
 
-async def close_with(websocket: WebSocket, req: CloseRequest) -> None:
-    """Send the error message (if any) and close; a client already gone is fine."""
+async def close_with(websocket: WebSocket, req: CloseRequest, last: str | None = None,
+                     stall_s: float = STALL_TIMEOUT_S) -> None:
+    """Send ``last`` (an ``end`` message) or the error message (if any) and close; a client
+    already gone is fine. A client that reads nothing blocks these sends too (uvicorn waits
+    for its transport to drain, without a timeout): after ``stall_s`` the session ends
+    without them, so it never holds its slot for ever."""
     if websocket.application_state != WebSocketState.CONNECTED:
         return
-    try:
-        if req.problem is not None:
-            await websocket.send_text(error_message(req.problem, websocket.url.path))
-        await websocket.close(req.code, close_reason(req.reason))
-    except (OSError, RuntimeError, WebSocketDisconnect):  # pragma: no cover - the peer went meanwhile
-        pass
+    with anyio.move_on_after(stall_s):
+        try:
+            if last is None and req.problem is not None:
+                last = error_message(req.problem, websocket.url.path)
+            if last is not None:
+                await websocket.send_text(last)
+            await websocket.close(req.code, close_reason(req.reason))
+        except (OSError, RuntimeError, WebSocketDisconnect):  # pragma: no cover - the peer went meanwhile
+            pass
 
 
-async def run_session(websocket: WebSocket, session: Awaitable[None], log: logging.Logger, what: str) -> None:
+ShutdownMessage = dict[str, Callable[[], str]]  # "end": the session's end message, once it has one
+
+
+async def run_session(websocket: WebSocket, session: Awaitable[None], log: logging.Logger, what: str,
+                      going_away: GoingAway, farewell: ShutdownMessage) -> None:
     """Run an accepted socket's session: a client that left is normal, a CloseRequest closes
-    with its code and problem, anything else is logged and closes with 1011."""
-    try:
-        await session
-    except Gone:
-        pass
-    except CloseRequest as req:
-        await close_with(websocket, req)
-    except Exception:
-        log.exception("%s failed", what)
-        await close_with(websocket, CloseRequest(INTERNAL, "internal error; it has been logged"))
+    with its code and problem, anything else is logged and closes with 1011. When the app
+    shuts down the session is cancelled wherever it is, then sends ``farewell["end"]()`` (if
+    the session set it) and closes with 1001."""
+    with going_away.scope() as away:
+        try:
+            await session
+        except Gone:
+            return
+        except CloseRequest as req:
+            await close_with(websocket, req)
+            return
+        except Exception:
+            log.exception("%s failed", what)
+            await close_with(websocket, CloseRequest(INTERNAL, "internal error; it has been logged"))
+            return
+    if away.cancelled_caught:
+        end = farewell.get("end")
+        await close_with(websocket, CloseRequest(GOING_AWAY, SHUTDOWN_REASON), end() if end else None)
 
 
 def _size(message: str | bytes) -> int:

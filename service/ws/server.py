@@ -9,14 +9,35 @@ the handshake unless the query string opts in.
 
 Also: the largest incoming message is the service's ``max_message_bytes`` (uvicorn closes
 with 1009 above it, before buffering more), and uvicorn's keepalive pings stay on.
+
+Shutdown (:class:`ImutwinServer`, what ``imutwin serve`` runs): SIGTERM (or SIGINT) stops
+accepting, then the app's ``drain`` (published in the ASGI lifespan state) ends every
+stream and device session with an ``end`` message (reason ``shutdown``) and close 1001,
+then uvicorn lets running HTTP requests finish; whatever still runs when
+``shutdown_grace_s`` is over is cancelled. uvicorn alone would wait for open WebSockets
+before the app hears of the shutdown at all (lifespan shutdown comes last), and for ever
+without a graceful timeout. A second signal exits without waiting; a process still alive
+``HARD_EXIT_MARGIN_S`` past the grace period (an event loop that no longer runs) dumps its
+threads' stacks to stderr and exits with status 1.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import os
+import signal
+import sys
+import threading
+import time
+from types import FrameType
 from typing import Any
 from urllib.parse import parse_qs
 
 from service.settings import Settings
+from service.ws.common import DRAIN_STATE_KEY
+
+HARD_EXIT_MARGIN_S = 5.0  # past the grace period: the event loop is stuck, exit anyway
+FORCED_EXIT_S = 2.0  # after a second signal
 
 DEFLATE_PARAM = "deflate"
 
@@ -47,3 +68,60 @@ def uvicorn_ws_options(settings: Settings) -> dict[str, Any]:
     package; without it uvicorn serves no WebSocket at all)."""
     return {"ws": _protocol_class(), "ws_per_message_deflate": True,
             "ws_max_size": settings.max_message_bytes, "ws_ping_interval": 20.0, "ws_ping_timeout": 20.0}
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """Every keyword argument ``imutwin serve`` gives ``uvicorn.Config`` from the settings."""
+    return {
+        **uvicorn_ws_options(settings),
+        "timeout_graceful_shutdown": settings.shutdown_grace_s,  # graceful shutdown (ImutwinServer)
+    }
+
+
+def _hard_exit(why: str) -> None:
+    sys.stderr.write(f"imutwin: {why}; the threads' stacks:\n")
+    faulthandler.dump_traceback(all_threads=True)
+    sys.stderr.flush()
+    os._exit(1)
+
+
+def server_class() -> type[Any]:
+    """:class:`ImutwinServer` (uvicorn is imported when serving, not with this module)."""
+    import uvicorn
+
+    class ImutwinServer(uvicorn.Server):
+        """uvicorn's server; on shutdown the app's WebSocket sessions end first (module doc)."""
+
+        def __init__(self, config: uvicorn.Config) -> None:
+            super().__init__(config)
+            self._grace_s = float(config.timeout_graceful_shutdown or 0.0)
+            self._deadline: float | None = None
+
+        def _arm(self, after_s: float, why: str) -> None:
+            timer = threading.Timer(after_s, _hard_exit, (why,))
+            timer.daemon = True
+            timer.start()
+
+        def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+            if self.should_exit:  # a second signal: stop waiting
+                self.force_exit = True
+                self._arm(FORCED_EXIT_S, f"still running {FORCED_EXIT_S:g} s after a second signal")
+            else:
+                self._deadline = time.monotonic() + self._grace_s
+                self._arm(self._grace_s + HARD_EXIT_MARGIN_S,
+                          f"still running {self._grace_s + HARD_EXIT_MARGIN_S:g} s after "
+                          f"{signal.Signals(sig).name}")
+            super().handle_exit(sig, frame)
+
+        async def shutdown(self, sockets: list[Any] | None = None) -> None:
+            deadline = self._deadline or time.monotonic() + self._grace_s
+            for server in getattr(self, "servers", []):  # stop accepting first (uvicorn does it again)
+                server.close()
+            drain = self.lifespan.state.get(DRAIN_STATE_KEY)
+            if drain is not None and not self.force_exit:
+                await drain(max(0.0, deadline - time.monotonic()))
+            # uvicorn's own wait for running requests gets what is left of the grace period
+            self.config.timeout_graceful_shutdown = max(0.1, deadline - time.monotonic())  # type: ignore[assignment]
+            await super().shutdown(sockets)
+
+    return ImutwinServer

@@ -32,8 +32,11 @@ from service.ws.common import (
     NORMAL,
     STALL_TIMEOUT_S,
     CloseRequest,
+    GoingAway,
     Gone,
     Sender,
+    ShutdownMessage,
+    close_with,
     first_message,
     parse_object,
     receive,
@@ -164,13 +167,16 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
 
 
 async def serve_stream(
-    websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine
+    websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine, going_away: GoingAway
 ) -> None:
     """Everything after ``accept`` (the caller holds the stream slot)."""
-    await run_session(websocket, _serve(websocket, settings, metrics, engine), log, "stream")
+    farewell: ShutdownMessage = {}
+    await run_session(websocket, _serve(websocket, settings, metrics, engine, farewell), log, "stream",
+                      going_away, farewell)
 
 
-async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine) -> None:
+async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine,
+                 farewell: ShutdownMessage) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
     plan, source = await engine.admit(partial(prepare, scenario, options, settings, metrics))
@@ -180,6 +186,7 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
     try:
         await engine.start(stream)  # the first block and queue, from the generation thread
         await send(orjson.dumps(start_message(plan)).decode())
+        farewell["end"] = lambda: orjson.dumps(stream.end_message("shutdown")).decode()
         async with anyio.create_task_group() as tg:
             async def run_sender() -> None:
                 try:
@@ -210,5 +217,5 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
     exc = outcome.get("exc")
     if exc is not None:
         raise exc
-    await send(orjson.dumps(stream.end_message(outcome["reason"])).decode())
-    await websocket.close(NORMAL, outcome["reason"])
+    await close_with(websocket, CloseRequest(NORMAL, outcome["reason"]),
+                     orjson.dumps(stream.end_message(outcome["reason"])).decode())
