@@ -21,7 +21,7 @@ from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
 from sim_core.chip.bus import VirtualSMBus
 from sim_core.chip.mpu6050_device import Mpu6050Device
-from tests.test_ws_streams import RECV_S, LiveServer, closed, live_server, open_ws
+from tests.test_ws_streams import RECV_S, LiveServer, SharedServer, closed, live_server, open_ws
 
 PATH = "/v1/devices/mpu6050"
 SETTINGS = Settings(max_devices=2, max_device_session_s=30.0, max_stream_duration_s=150.0,
@@ -36,9 +36,15 @@ SCENARIO: dict[str, Any] = {
 
 
 @pytest.fixture(scope="module")
-def srv() -> Iterator[LiveServer]:
-    with live_server(SETTINGS) as s:
-        yield s
+def shared() -> Iterator[SharedServer]:
+    sh = SharedServer(SETTINGS)
+    yield sh
+    sh.close()
+
+
+@pytest.fixture
+def srv(shared: SharedServer) -> Iterator[LiveServer]:
+    yield from shared.per_test()
 
 
 def open_device(ws: ClientConnection, **open_msg: Any) -> dict[str, Any]:
@@ -226,6 +232,25 @@ def test_session_time_limit(srv):
     assert 0.4 < time.monotonic() - t < 3.0
     assert got[-1]["type"] == "end" and got[-1]["reason"] == "time_limit"
     assert code == 1000 and "time limit" in reason
+
+
+def test_an_idle_session_is_closed_1008_device_idle():
+    """Requests keep a session open; IMUTWIN_DEVICE_IDLE_TIMEOUT_S without one closes it. The
+    idle limit (1.5 s) is 7x the request spacing (0.2 s): a scheduling stall of over a second
+    would be needed to close the session early (this machine's stalls: ~0.1 s)."""
+    with live_server(SETTINGS.model_copy(update={"device_idle_timeout_s": 1.5})) as s, open_ws(s, PATH) as ws:
+        open_device(ws)
+        t_end = time.monotonic() + 2.0  # longer than the idle limit, busy all along
+        while time.monotonic() < t_end:
+            req(ws, op="status")
+            time.sleep(0.2)
+        t = time.monotonic()
+        got, code, reason = closed(ws)
+        idle_s = time.monotonic() - t
+    assert code == 1008 and "no request for 1.5 s" in reason
+    assert got[-1]["type"] == "error" and got[-1]["problem"]["type"].endswith(":device-idle")
+    assert got[-1]["problem"]["status"] == 408
+    assert 1.0 < idle_s < RECV_S  # about 1.5 s after the last request (less the 0.2 s sleep)
 
 
 def test_device_time_limit_in_simulated_mode(srv):

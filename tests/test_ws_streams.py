@@ -30,11 +30,12 @@ from service.app import create_app
 from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
 from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary
-from service.ws.server import uvicorn_ws_options
+from service.ws.server import server_class, uvicorn_options
 from sim_core.simulation import run
 
 STARTUP_S = 15.0
 RECV_S = 10.0
+HEALTH_S = 5.0  # an answering server replies in milliseconds; 5 s absorbs a busy machine's stalls
 
 
 @dataclass
@@ -42,6 +43,16 @@ class LiveServer:
     host: str
     port: int
     app: FastAPI
+    thread: threading.Thread
+
+    def healthy(self) -> bool:
+        """The server thread runs and answers /healthz within HEALTH_S."""
+        if not self.thread.is_alive():
+            return False
+        try:
+            return httpx.get(f"{self.http}/healthz", timeout=HEALTH_S).status_code == 200
+        except httpx.TransportError:
+            return False
 
     def ws(self, path: str) -> str:
         return f"ws://{self.host}:{self.port}{path}"
@@ -71,14 +82,15 @@ def _free_port() -> int:
 
 
 @contextmanager
-def live_server(settings: Settings) -> Iterator[LiveServer]:
-    """uvicorn serving create_app(settings) in a daemon thread, with the service's WebSocket
-    options (deflate on request only, max message size from the settings)."""
+def live_server(settings: Settings, stop_s: float = 15.0) -> Iterator[LiveServer]:
+    """uvicorn serving create_app(settings) in a daemon thread, as ``imutwin serve`` runs it
+    (the service's uvicorn options and server class: WebSocket sessions end with 1001 when it
+    stops)."""
     app = create_app(settings)
     port = _free_port()
     config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on",
-                            **uvicorn_ws_options(settings))
-    server = uvicorn.Server(config)
+                            **uvicorn_options(settings))
+    server = server_class()(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()
     deadline = time.monotonic() + STARTUP_S
@@ -86,12 +98,49 @@ def live_server(settings: Settings) -> Iterator[LiveServer]:
         if not thread.is_alive() or time.monotonic() > deadline:
             pytest.fail("uvicorn did not start")
         time.sleep(0.02)
+    live = LiveServer("127.0.0.1", port, app, thread)
     try:
-        yield LiveServer("127.0.0.1", port, app)
+        yield live
     finally:
         server.should_exit = True
-        thread.join(timeout=15)
+        thread.join(timeout=stop_s)
         assert not thread.is_alive(), "uvicorn did not stop"
+
+
+class SharedServer:
+    """One live server for a module's tests, checked after each test: a test that leaves it
+    not answering fails in its own teardown, and the next test gets a new server (a wedged
+    shared server once failed 16 tests after the one that wedged it)."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._stack: ExitStack | None = None
+        self._live: LiveServer | None = None
+
+    def _get(self) -> LiveServer:
+        if self._live is None:
+            self._stack = ExitStack()
+            self._live = self._stack.enter_context(live_server(self.settings))
+        return self._live
+
+    def _discard(self) -> None:
+        stack, self._stack, self._live = self._stack, None, None
+        if stack is not None:
+            try:
+                stack.close()
+            except AssertionError:  # a wedged server's thread (daemon) is left behind
+                pass
+
+    def per_test(self) -> Iterator[LiveServer]:
+        live = self._get()
+        yield live
+        if not live.healthy():
+            self._discard()
+            pytest.fail(f"the live server stopped answering during this test (/healthz in {HEALTH_S} s); "
+                        "the next test gets a new one")
+
+    def close(self) -> None:
+        self._discard()
 
 
 SETTINGS = Settings(max_streams=3, max_message_bytes=64 * 1024, max_stream_duration_s=600.0,
@@ -99,9 +148,15 @@ SETTINGS = Settings(max_streams=3, max_message_bytes=64 * 1024, max_stream_durat
 
 
 @pytest.fixture(scope="module")
-def srv() -> Iterator[LiveServer]:
-    with live_server(SETTINGS) as s:
-        yield s
+def shared() -> Iterator[SharedServer]:
+    sh = SharedServer(SETTINGS)
+    yield sh
+    sh.close()
+
+
+@pytest.fixture
+def srv(shared: SharedServer) -> Iterator[LiveServer]:
+    yield from shared.per_test()
 
 
 def open_ws(srv: LiveServer, path: str = "/v1/streams", **kw: Any) -> ClientConnection:
