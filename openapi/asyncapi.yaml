@@ -29,7 +29,8 @@ info:
     | close code | when |
     |---:|---|
     | 1000 | normal end: after `end` (a stream finished or was stopped; a device session reached its time limit) |
-    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close`, a stream paused for more than 600 s |
+    | 1001 | going away: the server is shutting down (SIGTERM); after `end` with reason `shutdown` |
+    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close`, a stream paused for more than 600 s, a device session without a request for IMUTWIN_DEVICE_IDLE_TIMEOUT_S (60 s; `device-idle`) |
     | 1009 | a message over the size limit |
     | 1011 | an internal error (logged by the server) |
     | 1012 | the server is restarting (sent by uvicorn at shutdown) |
@@ -521,7 +522,7 @@ components:
             type: integer
     StreamEnd:
       name: end
-      title: The stream ended (server), then close 1000
+      title: The stream ended (server), then close 1000 (1001 for reason `shutdown`)
       payload:
         type: object
         required: [type, reason, stream_id, n_samples, frames_sent, samples_sent, gaps, samples_skipped,
@@ -530,7 +531,7 @@ components:
           type:
             const: end
           reason:
-            enum: [complete, stopped]
+            enum: [complete, stopped, shutdown]
           stream_id:
             type: string
           n_samples:
@@ -787,7 +788,7 @@ components:
         format: binary
     DeviceEnd:
       name: end
-      title: The session reached its time limit (server), then close 1000
+      title: The session reached its time limit (server), then close 1000; or the server shuts down, then close 1001
       payload:
         type: object
         required: [type, reason, time_limit_s, t_s, samples_taken]
@@ -795,7 +796,7 @@ components:
           type:
             const: end
           reason:
-            const: time_limit
+            enum: [time_limit, shutdown]
           time_limit_s:
             type: number
           t_s:
