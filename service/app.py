@@ -118,7 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         WebSocket sessions end (``end``, close 1001) and new ones are refused; returns once
         they have closed, or after ``within_s``."""
         state.ready = False
-        going_away.begin()
+        going_away.begin(within_s)
         deadline = anyio.current_time() + within_s
         while (state.streams.held or state.devices.held) and anyio.current_time() < deadline:
             await anyio.sleep(0.02)

@@ -152,17 +152,19 @@ def test_sigterm_ends_streams_and_device_sessions_with_1001_and_exits_within_the
 
 
 def test_a_stalled_client_delays_shutdown_at_most_the_grace_and_a_second_sigterm_forces_exit(tmp_path):
+    """Two servers at once (one start-up's wait): each with a client that reads nothing."""
     grace_s = 3.0
-    with served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": str(grace_s)}) as s:
-        with stalled_stream(s):
-            time.sleep(STALL_S)
-            took = s.terminate(within_s=grace_s + 5.0)
-        assert took < grace_s + 5.0
-    with served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": "60"}) as s:
-        with stalled_stream(s):
-            time.sleep(STALL_S)
-            s.proc.send_signal(signal.SIGTERM)
-            time.sleep(1.0)
-            assert s.proc.poll() is None  # still waiting for the stalled client (up to 60 s)
-            took = s.terminate(within_s=10.0)  # the second signal: no more waiting
+    with ExitStack() as stack:
+        short = stack.enter_context(served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": str(grace_s)}))
+        long = stack.enter_context(served(tmp_path, {"IMUTWIN_SHUTDOWN_GRACE_S": "60"}))
+        stack.enter_context(stalled_stream(short))
+        stack.enter_context(stalled_stream(long))
+        time.sleep(STALL_S)
+        long.proc.send_signal(signal.SIGTERM)
+        took = short.terminate(within_s=grace_s + 5.0)  # the stalled session is cancelled at the grace
+        assert took < grace_s + 5.0  # 5 s: the hard exit's margin; it must be the graceful path
+        assert "still running" not in short.log(), short.log()
+        assert long.proc.poll() is None  # still waiting for its stalled client (up to 60 s)
+        took = long.terminate(within_s=10.0)  # the second signal: no more waiting
         assert took < 10.0
+        assert "still running" not in long.log(), long.log()  # it exited by itself, not by the hard exit

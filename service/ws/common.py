@@ -50,9 +50,13 @@ class GoingAway:
 
     def __init__(self) -> None:
         self.closing = False
+        self.close_within_s = STALL_TIMEOUT_S  # how long a session's last sends may take
         self._scopes: set[tuple[asyncio.AbstractEventLoop, anyio.CancelScope]] = set()
 
-    def begin(self) -> None:
+    def begin(self, within_s: float = STALL_TIMEOUT_S) -> None:
+        """Shut every session down; their last messages get 80 % of ``within_s`` (a client
+        that stopped reading cannot take more), so they end before the caller's deadline."""
+        self.close_within_s = min(STALL_TIMEOUT_S, 0.8 * within_s)
         self.closing = True
         for loop, scope in list(self._scopes):
             try:
@@ -184,7 +188,8 @@ async def run_session(websocket: WebSocket, session: Awaitable[None], log: loggi
             return
     if away.cancelled_caught:
         end = farewell.get("end")
-        await close_with(websocket, CloseRequest(GOING_AWAY, SHUTDOWN_REASON), end() if end else None)
+        await close_with(websocket, CloseRequest(GOING_AWAY, SHUTDOWN_REASON), end() if end else None,
+                         going_away.close_within_s)
 
 
 def _size(message: str | bytes) -> int:

@@ -23,6 +23,7 @@ threads' stacks to stderr and exits with status 1.
 
 from __future__ import annotations
 
+import asyncio
 import faulthandler
 import os
 import signal
@@ -119,7 +120,12 @@ def server_class() -> type[Any]:
                 server.close()
             drain = self.lifespan.state.get(DRAIN_STATE_KEY)
             if drain is not None and not self.force_exit:
-                await drain(max(0.0, deadline - time.monotonic()))
+                task = asyncio.ensure_future(drain(max(0.0, deadline - time.monotonic())))
+                while not task.done():  # a second signal stops the wait
+                    if self.force_exit:
+                        task.cancel()
+                        break
+                    await asyncio.wait({task}, timeout=0.1)
             # uvicorn's own wait for running requests gets what is left of the grace period
             self.config.timeout_graceful_shutdown = max(0.1, deadline - time.monotonic())  # type: ignore[assignment]
             await super().shutdown(sockets)
