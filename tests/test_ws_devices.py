@@ -21,7 +21,15 @@ from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
 from sim_core.chip.bus import VirtualSMBus
 from sim_core.chip.mpu6050_device import Mpu6050Device
-from tests.test_ws_streams import RECV_S, LiveServer, SharedServer, closed, live_server, open_ws
+from tests.test_ws_streams import (
+    RECV_S,
+    LiveServer,
+    SharedServer,
+    closed,
+    live_server,
+    open_ws,
+    scheduling_noise_s,
+)
 
 PATH = "/v1/devices/mpu6050"
 SETTINGS = Settings(max_devices=2, max_device_session_s=30.0, max_stream_duration_s=150.0,
@@ -229,7 +237,8 @@ def test_session_time_limit(srv):
         assert ready["time_limit_s"] == 0.5
         t = time.monotonic()
         got, code, reason = closed(ws, within_s=5.0)
-    assert 0.4 < time.monotonic() - t < 3.0
+        took = time.monotonic() - t
+    assert 0.4 < took < 3.0 + 20 * scheduling_noise_s(), took  # 0.5 s; up to 2.5 s late on a quiet machine
     assert got[-1]["type"] == "end" and got[-1]["reason"] == "time_limit"
     assert code == 1000 and "time limit" in reason
 

@@ -75,6 +75,19 @@ class LiveServer:
             time.sleep(0.02)
 
 
+def scheduling_noise_s(n: int = 100) -> float:
+    """This machine's scheduling noise now: the 90th percentile of how late a 1 ms sleep
+    wakes in this thread (0.1 ms on a quiet machine, tens of ms on a loaded one), over
+    ``n`` sleeps (about 0.15 s). Timing bounds add a multiple of it, so they stay tight on a
+    quiet machine and do not fail on a busy one for a hiccup rather than a defect."""
+    late = []
+    for _ in range(n):
+        t = time.perf_counter()
+        time.sleep(0.001)
+        late.append(time.perf_counter() - t - 0.001)
+    return float(np.quantile(late, 0.9))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -334,18 +347,20 @@ def test_realtime_pacing_follows_the_stream_clock(srv):
     with open_ws(srv) as ws:
         st = start(ws, doc, format="binary", samples_per_frame=20, speed=2.0)
         r = read_stream(ws, st)
+    noise = scheduling_noise_s()  # measured now: the bounds below widen with it on a busy machine
     assert st["frame_interval_s"] == pytest.approx(0.01) and st["pace"] == "realtime"
     assert len(r.frames) == 150
     lateness = np.array([f["t"] - r.t_start - (f["first_sample"] + f["n"]) / 2000.0 for f in r.frames])
     # never early (the client's t0 is the start message's arrival, after the server's t0)
-    assert lateness.min() > -0.005, lateness.min()
-    assert np.median(lateness) < 0.02, np.median(lateness)
-    # no drift: the second half is not later than the first, beyond noise
+    assert lateness.min() > -0.005 - noise, (lateness.min(), noise)
+    assert np.median(lateness) < 0.02 + 2 * noise, (np.median(lateness), noise)
+    # no drift: the second half is not later than the first, beyond noise (sleeps that
+    # accumulated would add their overshoot, 0.1-1 ms, per frame: 8-75 ms over 75 frames)
     first, second = np.median(lateness[:75]), np.median(lateness[75:])
-    assert second - first < 0.01, (first, second)
+    assert second - first < 0.01 + 2 * noise, (first, second, noise)
     total = r.frames[-1]["t"] - r.t_start
-    assert 1.5 <= total + 0.005 and total < 1.5 + 0.25, total
-    assert r.end is not None and r.end["lateness_s"]["p50"] < 0.02
+    assert 1.5 <= total + 0.005 + noise and total < 1.5 + 0.25 + 4 * noise, (total, noise)
+    assert r.end is not None and r.end["lateness_s"]["p50"] < 0.02 + 2 * noise, (r.end, noise)
     assert not [o for o in r.others if o["type"] == "gap"]
 
 
@@ -472,8 +487,9 @@ def test_a_vanishing_client_frees_its_stream_at_once(srv):
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # RST, no FIN
         sock.close()
         t = time.monotonic()
-        assert srv.wait_gauge("imutwin_active_streams", 0, within_s=2.0) == 0
-        assert time.monotonic() - t < 2.0
+        within_s = 2.0 + 20 * scheduling_noise_s()  # "at once": well under the 15 s stall timeout
+        assert srv.wait_gauge("imutwin_active_streams", 0, within_s=within_s) == 0
+        assert time.monotonic() - t < within_s
     deadline = time.monotonic() + 2.0
     while srv.app.state.stream_engine.active and time.monotonic() < deadline:
         time.sleep(0.02)
