@@ -14,10 +14,13 @@ $(STAMP): pyproject.toml
 serve: $(STAMP)
 	$(VENV)/bin/imutwin serve
 
+# the fast tests first (a failure shows in about a minute), then the long statistical runs
+# (marker `slow`): both are part of every `make test`, so CI runs them all
 test: $(STAMP)
 	$(VENV)/bin/ruff check sim_core service tests bench tools
 	$(VENV)/bin/mypy
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest -m "not slow"
+	$(VENV)/bin/pytest -m slow
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check sim_core service tests bench tools

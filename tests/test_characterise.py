@@ -66,6 +66,7 @@ def _edge_values(report: dict, sensor: str, key: str, section: str) -> np.ndarra
 # noise terms on synthetic data with known parameters
 
 
+@pytest.mark.slow  # ~9 s: long synthetic series, so every term is resolved
 def test_recovers_white_flicker_and_random_walk_from_synthetic_series() -> None:
     # Known simulator parameters (SI, any unit [u]): white N, flicker B over the default
     # band 1-1000 s, rate random walk K. White meets the floor at tau_c = (N / 0.664B)^2

@@ -27,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sim_core.allan import overlapping_adev
 from sim_core.characterise import AXES, simulated_rest_allan
@@ -76,6 +77,7 @@ def _show(preset: str, dev: dict[str, list[float]]) -> str:
         f"{s} {a} {100 * v:.1f} %" for s in ("gyro", "accel") for a, v in zip(AXES, dev[s], strict=True))
 
 
+@pytest.mark.slow  # ~18 s: many realisations of a 449 s recording's Allan curve
 def test_measured_preset_reproduces_the_recording(record_property: Callable[[str, object], None]) -> None:
     dev = _deviation("mpu6050-measured", N_RUNS_MEASURED)
     record_property("deviation_mpu6050_measured", json.dumps(dev))
@@ -85,6 +87,7 @@ def test_measured_preset_reproduces_the_recording(record_property: Callable[[str
             assert v <= BOUND, f"{sensor} {axis}: {100 * v:.1f} % > {100 * BOUND:.0f} %"
 
 
+@pytest.mark.slow  # ~5 s
 def test_datasheet_preset_distance_is_reported(record_property: Callable[[str, object], None]) -> None:
     # Not asserted: how far the datasheet's typical part is from this real one. Expected
     # direction (docs/validation.md): gyro a little below (0.005 deg/s/sqrt(Hz) vs a mean
