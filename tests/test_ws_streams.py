@@ -44,6 +44,8 @@ class LiveServer:
     port: int
     app: FastAPI
     thread: threading.Thread
+    server: Any = None  # the uvicorn server (ImutwinServer)
+    loop: Any = None  # its event loop
 
     def healthy(self) -> bool:
         """The server thread runs and answers /healthz within HEALTH_S."""
@@ -111,13 +113,18 @@ def live_server(settings: Settings, stop_s: float = 15.0) -> Iterator[LiveServer
         if not thread.is_alive() or time.monotonic() > deadline:
             pytest.fail("uvicorn did not start")
         time.sleep(0.02)
-    live = LiveServer("127.0.0.1", port, app, thread)
+    live = LiveServer("127.0.0.1", port, app, thread, server, server_loop(server))
     try:
         yield live
     finally:
         server.should_exit = True
         thread.join(timeout=stop_s)
         assert not thread.is_alive(), "uvicorn did not stop"
+
+
+def server_loop(server: Any) -> Any:
+    """The event loop a started uvicorn server runs on (from its listening sockets)."""
+    return server.servers[0].get_loop()
 
 
 class SharedServer:
@@ -596,6 +603,27 @@ def test_unknown_control_message_closes_1008(srv):
         ws.send(json.dumps({"type": "rewind"}))
         problem, code, reason = _error_close(ws)
     assert code == 1008 and "rewind" in reason and problem["status"] == 422
+
+
+def test_drain_ends_open_streams_with_1001_and_refuses_new_ones_with_503():
+    """The app's drain() (what ImutwinServer calls on SIGTERM, before uvicorn's own
+    shutdown), called here on the server's loop: a running stream gets ``end`` (reason
+    shutdown) and close 1001, a handshake after it a 503 problem."""
+    import asyncio
+
+    with live_server(SETTINGS) as s, open_ws(s) as ws:
+        start(ws, {**SMALL, "duration_s": 60.0}, samples_per_frame=100)
+        drain = s.server.lifespan.state["imutwin.drain"]
+        done = asyncio.run_coroutine_threadsafe(drain(5.0), s.loop)
+        got, code, reason = closed(ws)
+        done.result(timeout=RECV_S)
+        assert code == 1001 and reason == "the server is shutting down"
+        end = [m for m in got if isinstance(m, dict) and m.get("type") == "end"]
+        assert end and end[-1]["reason"] == "shutdown", got[-3:]
+        with pytest.raises(InvalidStatus) as info, open_ws(s):
+            pass
+        assert info.value.response.status_code == 503
+        assert json.loads(info.value.response.body)["type"].endswith(":not-ready")
 
 
 def test_the_stream_limit_refuses_with_a_reason(srv):
