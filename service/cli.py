@@ -2,7 +2,7 @@
 
     imutwin serve [--host H] [--port P] [--log-level L] [--header-timeout S] [--body-timeout S]
                   [--keep-alive-timeout S] [--write-timeout S] [--max-connections N]
-                  [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S]
+                  [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S] [--shutdown-grace-s S]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
@@ -34,7 +34,8 @@ from service.problems import ProblemError
 _ENV_FLAGS = {name: "IMUTWIN_" + name.upper() for name in (
     "host", "port", "log_level",
     "header_timeout_s", "body_timeout_s", "keep_alive_timeout_s", "write_timeout_s",
-    "max_connections", "max_header_bytes", "max_concurrent_batches", "batch_queue_s")}
+    "max_connections", "max_header_bytes", "max_concurrent_batches", "batch_queue_s",
+    "shutdown_grace_s")}
 
 
 def _print_problem(exc: ProblemError, where: str) -> None:
@@ -78,15 +79,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import gc
 
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
-    from service.ws.server import uvicorn_options
+    from service.ws.server import server_class, uvicorn_options
 
     # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
     # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
     gc.freeze()
-    # protocol, timeouts, caps and WebSocket options all come from the settings (one place)
-    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                **uvicorn_options(settings))
-    return 0
+    # protocol, timeouts, caps, WebSocket options and the shutdown grace all come from the settings
+    # (one place); the server class ends WebSocket sessions first on SIGTERM
+    config = uvicorn.Config("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                            **uvicorn_options(settings))
+    server = server_class()(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:  # pragma: no cover - as uvicorn.run does
+        pass
+    return 0 if server.started else 1
 
 
 class Progress:
@@ -255,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
     s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
     s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    s.add_argument("--shutdown-grace-s", dest="shutdown_grace_s", type=float,
+                   help="after SIGTERM, seconds running requests may take to finish "
+                        "(IMUTWIN_SHUTDOWN_GRACE_S, default 10)")
     lim = s.add_argument_group("limits (docs/api.md, 'Limits and security'; per process)")
     for flag, kind, what in (
             ("header-timeout", float, "seconds for a request head (default 10)"),

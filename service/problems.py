@@ -44,6 +44,7 @@ PROBLEM_TYPES: dict[str, str] = {
     "client-too-slow": "The client reads the stream too slowly",
     "paused-too-long": "The stream was paused for too long",
     "device-time-limit": "The device session reached its time limit",
+    "device-idle": "The device session received no request for too long",
     "not-ready": "The service is not ready",
     "request-timeout": "The request did not arrive in time",
     "header-too-large": "The request head is larger than this server accepts",

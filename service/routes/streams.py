@@ -9,7 +9,7 @@ from starlette.websockets import WebSocket
 from service.auth import client_id, subprotocol
 from service.problems import ProblemError
 from service.state import get_state
-from service.ws.common import origin_problem, refuse
+from service.ws.common import GoingAway, origin_problem, refuse, shutting_down
 from service.ws.engine import StreamEngine
 from service.ws.stream_session import serve_stream
 
@@ -22,7 +22,8 @@ async def stream_socket(websocket: WebSocket) -> None:
     client = client_id(websocket)  # the per-client slot count: API key name, else peer address
     engine: StreamEngine = websocket.app.state.stream_engine
     await websocket.receive()  # websocket.connect: the handshake request, not yet answered
-    problem = origin_problem(websocket, state.settings)
+    going_away: GoingAway = websocket.app.state.going_away
+    problem = origin_problem(websocket, state.settings) or shutting_down(going_away)
     if problem is None:
         try:
             state.streams.acquire(client)
@@ -33,6 +34,6 @@ async def stream_socket(websocket: WebSocket) -> None:
         return
     try:
         await websocket.accept(subprotocol=subprotocol(websocket))
-        await serve_stream(websocket, state.settings, state.metrics, engine)
+        await serve_stream(websocket, state.settings, state.metrics, engine, going_away)
     finally:
         state.streams.release(client)

@@ -123,15 +123,21 @@ class FrameSource:
             if not self.generate():  # pragma: no cover - n_frames follows n_samples
                 raise RuntimeError(f"the simulation ended {need - self.buffer.rows} samples early")
 
-    def produce(self, max_frames: int, skip_until: int) -> list[Frame]:
+    def produce(self, max_frames: int, skip_until: int, deadline: float = math.inf) -> list[Frame]:
         """Up to ``max_frames`` next frames; frames numbered below ``skip_until`` are passed
-        over (their samples computed, not encoded) and do not count."""
+        over (their samples computed, not encoded) and do not count. No new block is started
+        after ``deadline`` (``time.perf_counter``) once one frame was made or skipped: a stream
+        far behind (a long skip) gets the rest in later rounds instead of holding the
+        generation thread - and the GIL - for seconds."""
         out: list[Frame] = []
         f = self.frame_samples
+        start_seq = self.next_seq
         while len(out) < max_frames and not self.exhausted:
             seq = self.next_seq
             first = seq * f
             n = min(f, self.n_samples - first)
+            if self.buffer.rows < n and seq > start_seq and time.perf_counter() > deadline:
+                break
             self._rows(n)
             self.next_seq += 1
             if seq < skip_until:
@@ -442,10 +448,13 @@ class Stream:
                             why = (f"the client is {late:.3f} s behind; the queue holds {max_lag:.3f} s "
                                    "(policy 'close')")
                             raise CloseRequest(POLICY, why, ProblemError(400, "client-too-slow", why))
-                        elapsed = loop.time() - self.t0 - self.paused_total
-                        due_seq = int(elapsed * per_s // f) - 1
-                        self.skip_until = min(p.n_frames - 1, max(seq + 1, due_seq))
-                        continue  # the frame (and every other one before skip_until) goes next turn
+                        target = skip_target(seq, loop.time() - self.t0 - self.paused_total, per_s, f,
+                                             p.n_frames)
+                        if target > seq:
+                            self.skip_until = target
+                            continue  # the frame (and every other one before skip_until) goes next turn
+                        # the last frame is never skipped: it goes now, late (nothing is left to skip;
+                        # looping back to it again would spin on the event loop for ever)
                 if seq != self._expected_seq:
                     await self._report_gap(seq, first)
                 async with self._lock:
@@ -486,6 +495,16 @@ class Stream:
                 "elapsed_s": round(self._loop.time() - self.t0, 6),
                 "paused_total_s": round(self.paused_total, 6),
                 "lateness_s": self.lateness.summary()}
+
+
+def skip_target(seq: int, elapsed_s: float, samples_per_s: float, samples_per_frame: int,
+                n_frames: int) -> int:
+    """The first frame a real-time stream sends after falling behind at frame ``seq``,
+    ``elapsed_s`` (stream clock, pauses excluded) after its start: the frame due now, and
+    never past the last one (which is always sent, so a client sees the stream end). A
+    result equal to ``seq`` means there is nothing to skip: send ``seq`` (late)."""
+    due_seq = int(elapsed_s * samples_per_s // samples_per_frame) - 1
+    return max(seq, min(n_frames - 1, max(seq + 1, due_seq)))
 
 
 def _resolve(fut: asyncio.Future[None]) -> None:
@@ -607,8 +626,11 @@ class StreamEngine:
         first ones and next ones ahead of need) in order of need for about WORK_BUDGET_S."""
         out: list[Result] = []
         for s, kind, want in topups:
+            if s.closed:  # the client left while the round was planned
+                continue
             try:
-                out.append((s, kind, s.source.produce(want, s.skip_until), None))
+                deadline = time.perf_counter() + WORK_BUDGET_S
+                out.append((s, kind, s.source.produce(want, s.skip_until, deadline), None))
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
                 out.append((s, kind, [], exc))
