@@ -105,6 +105,24 @@ def read_until_closed(s: socket.socket, within_s: float) -> tuple[bytes, bool]:
         got += part
 
 
+def read_response(s: socket.socket, within_s: float = 5.0) -> bytes:
+    """One whole response (head and Content-Length body): the server may send the two in
+    separate writes, and what follows on a kept-alive connection must not be taken with it."""
+    got = b""
+    deadline = time.monotonic() + within_s
+    while True:
+        head_part, sep, body = got.partition(b"\r\n\r\n")
+        if sep:
+            m = re.search(rb"(?i)content-length: *(\d+)", head_part)
+            if m and len(body) >= int(m.group(1)):
+                return got
+        s.settimeout(max(0.01, deadline - time.monotonic()))
+        part = s.recv(65536)
+        if not part:
+            return got
+        got += part
+
+
 def status_of(response: bytes) -> int:
     m = re.match(rb"HTTP/1\.1 (\d{3}) ", response)
     assert m, response[:200]
@@ -239,7 +257,7 @@ def test_a_client_gone_mid_download_is_a_499_and_stops_its_producer_at_once(srv,
     body = json.dumps(BIG_CSV).encode()
     s.sendall(head("/v1/simulations?format=csv", "POST", Content_Type="application/json",
                    Content_Length=str(len(body))) + body)
-    assert s.recv(4096).startswith(b"HTTP/1.1 200")
+    assert s.recv(4096).startswith(b"HTTP/1.1 200")  # a chunked batch: its first bytes are enough
     ours = wait_for_new_threads(before)
     time.sleep(0.5)  # it fills its queue and the socket buffers, then waits on the client
     assert all(t.is_alive() for t in ours), "the batch ended on its own: make it bigger"
@@ -335,7 +353,7 @@ def test_the_header_timeout_applies_to_each_request_on_a_kept_alive_connection(s
     s = connect()
     s.sendall(head("/healthz"))
     s.settimeout(5.0)
-    assert s.recv(65536).startswith(b"HTTP/1.1 200")
+    assert read_response(s).startswith(b"HTTP/1.1 200")
     s.sendall(b"GET /healthz HTTP/1.1\r\n")  # the second request stops mid-head
     got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
     assert closed and status_of(got) == 408
@@ -439,7 +457,7 @@ def test_serve_flags_reach_the_protocol_and_the_factory(tmp_path):
         [sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--log-level", "warning",
          "--header-timeout", "1", "--body-timeout", "1", "--max-header-bytes", "4096"],
         env=env, stdout=log, stderr=subprocess.STDOUT)
-    live = LiveServer("127.0.0.1", port, None)  # type: ignore[arg-type]
+    live = LiveServer("127.0.0.1", port, None, None)  # type: ignore[arg-type]  # a subprocess: no app, no thread
     try:
         def ready() -> bool:
             assert proc.poll() is None, (tmp_path / "serve.log").read_text()
