@@ -12,6 +12,36 @@ from service.metrics import Gauge
 from service.problems import ProblemError
 
 
+def require_content_type(request: Request, allowed: tuple[str, ...]) -> str:
+    """The request's media type (lower case, no parameters) if it is one of ``allowed``,
+    else a 415 ``unsupported-media-type`` problem naming what came and what is accepted.
+
+    A ``charset`` parameter, if given, must be ``utf-8`` (the service reads UTF-8 only).
+    Requiring a non-"simple" type (not text/plain, form or multipart) also means a browser
+    sends a CORS preflight before it posts a body from another origin (defect 8 of issue 9).
+    """
+    raw = request.headers.get("content-type")
+    want = ", ".join(allowed)
+    if raw is None or not raw.strip():
+        raise ProblemError(415, "unsupported-media-type",
+                           f"the request has no Content-Type; send the body as {want}",
+                           headers={"Accept-Post": want})
+    media, *params = (x.strip() for x in raw.split(";"))
+    media = media.lower()
+    shown = raw if len(raw) <= 100 else raw[:100] + "..."
+    if media not in allowed:
+        raise ProblemError(415, "unsupported-media-type",
+                           f"Content-Type {shown!r} is not accepted here; send the body as {want}",
+                           headers={"Accept-Post": want})
+    for p in params:
+        k, _, v = p.partition("=")
+        if k.strip().lower() == "charset" and v.strip().strip('"').lower() not in ("utf-8", "utf8"):
+            raise ProblemError(415, "unsupported-media-type",
+                               f"Content-Type {shown!r}: the body must be UTF-8 (charset=utf-8 or none)",
+                               headers={"Accept-Post": want})
+    return media
+
+
 async def read_body(request: Request, max_bytes: int) -> bytes:
     """The request body, or a 413 problem as soon as it passes ``max_bytes``."""
     declared = request.headers.get("content-length")
