@@ -1,24 +1,31 @@
 """Recording upload -> characterisation report, independent of HTTP (the route and the CLI).
 
 A recording is CSV (columns ``ax, ay, az, gx, gy, gz`` in any order, optional ``key,value``
-header lines such as ``Fs,100``; the format of the packaged MPU-6050 recordings) or NPY (a
-numeric ``(N, 6)`` array in that column order, or a structured array with those fields). The
+header lines such as ``Fs,100``; the format of the packaged MPU-6050 recordings), NPY (a
+numeric ``(N, 6)`` array in that column order, or a structured array with those fields; its
+header is checked against the body before anything is allocated, pickles are never read) or
+JSON ``{"fs_hz": ..., "rows": [[ax, ay, az, gx, gy, gz], ...]}``. An unreadable file is a 400
+``malformed-recording``; a readable one with wrong contents (shape, dtype, NaN) or one whose
+analysis is not finite is a 422 ``invalid-recording``. The
 analysis itself is :func:`sim_core.characterise.analyze_recording`; this module only parses,
 validates the parameters and names what is wrong.
 """
 
 from __future__ import annotations
 
-import io
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import ValidationError
 
-from service.problems import FieldError, ProblemError
+from service.convert import parse_json
+from service.problems import FieldError, ProblemError, escape_pointer_token, validation_problem
+from service.schemas.recording import RecordingUpload
 from sim_core.characterise import analyze_recording
 from sim_core.chip.chain import Mpu6050Settings
-from sim_core.recordings import COLUMNS, packaged_raw, parse_recording_csv
+from sim_core.recordings import UnreadableRecording, packaged_raw, parse_recording_csv, parse_recording_npy
 
 Units = Literal["counts", "si"]
 Kind = Literal["auto", "rest", "multi_pose"]
@@ -63,40 +70,82 @@ class AnalyzeParams:
                                [FieldError(detail=str(exc), parameter=name, code="value_error")]) from None
 
 
-def _bad_recording(detail: str) -> ProblemError:
+def _bad_recording(detail: str, pointer: str = "") -> ProblemError:
     return ProblemError(422, "invalid-recording", detail,
-                        [FieldError(detail=detail, pointer="", code="invalid_recording")])
+                        [FieldError(detail=detail, pointer=pointer, code="invalid_recording")])
+
+
+def _unreadable(detail: str) -> ProblemError:
+    return ProblemError(400, "malformed-recording", detail)
+
+
+CSV_TYPE = "text/csv"
+NPY_TYPES = ("application/x-npy", "application/octet-stream")
+JSON_TYPE = "application/json"
+# What the upload routes accept; NPY also as application/octet-stream, the type generic
+# clients (curl --data-binary, requests with bytes) send for a binary file.
+UPLOAD_TYPES = (CSV_TYPE, *NPY_TYPES, JSON_TYPE)
+
+
+def _parse_json_upload(body: bytes) -> tuple[np.ndarray, float | None]:
+    document = parse_json(body)
+    try:
+        up = RecordingUpload.model_validate_json(body)
+    except ValidationError as exc:
+        p = validation_problem(exc, document)
+        raise ProblemError(422, "invalid-recording", p.detail, p.errors) from None
+    return np.asarray(up.rows, dtype=np.float64).reshape(-1, 6), up.fs_hz
 
 
 def parse_upload(body: bytes, content_type: str) -> tuple[np.ndarray, float | None]:
-    """The (N, 6) columns and the rate a CSV header states (NPY: none)."""
-    if not body:
-        raise ProblemError(400, "malformed-recording", "the request body is empty: send the recording")
+    """The (N, 6) columns and the rate the recording states (CSV header, JSON ``fs_hz``; NPY none).
+
+    ``content_type`` is the media type (parameters are ignored): ``text/csv``,
+    ``application/x-npy`` or ``application/octet-stream`` (NPY) or ``application/json``
+    (:class:`RecordingUpload`); anything else is a 415.
+    """
     kind = content_type.split(";")[0].strip().lower()
-    if kind in ("application/x-npy", "application/octet-stream") or body[:6] == b"\x93NUMPY":
+    if kind not in UPLOAD_TYPES:
+        raise ProblemError(415, "unsupported-media-type",
+                           f"Content-Type {kind!r} is not a recording; send {', '.join(UPLOAD_TYPES)}",
+                           headers={"Accept-Post": ", ".join(UPLOAD_TYPES)})
+    if not body.strip():
+        raise _unreadable("the request body is empty: send the recording (CSV, NPY or JSON rows)")
+    if kind == JSON_TYPE:
+        return _parse_json_upload(body)
+    if kind in NPY_TYPES:
         try:
-            arr = np.load(io.BytesIO(body), allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:
-            raise ProblemError(400, "malformed-recording", f"not a readable .npy file: {exc}") from None
-        if arr.dtype.names is not None:
-            missing = [c for c in COLUMNS if c not in arr.dtype.names]
-            if missing:
-                raise _bad_recording(f"the structured array lacks the fields {missing}; "
-                                     f"it has {list(arr.dtype.names)}")
-            arr = np.stack([arr[c] for c in COLUMNS], axis=1)
-        if arr.ndim != 2 or arr.shape[1] != 6 or arr.dtype.kind not in "biuf":
-            raise _bad_recording(f"the array must be numeric (N, 6) [{', '.join(COLUMNS)}], got shape "
-                                 f"{arr.shape} dtype {arr.dtype}")
-        return arr.astype(np.float64), None
+            return parse_recording_npy(body), None
+        except UnreadableRecording as exc:
+            raise _unreadable(str(exc)) from None
+        except ValueError as exc:
+            raise _bad_recording(str(exc)) from None
     try:
         text = body.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ProblemError(400, "malformed-recording", f"the CSV is not UTF-8: {exc.reason}") from None
+        raise _unreadable(f"the CSV is not UTF-8: {exc.reason} at byte {exc.start}") from None
     try:
         raw = parse_recording_csv(text)
     except ValueError as exc:
         raise _bad_recording(str(exc)) from None
     return raw.data, raw.fs_hz
+
+
+def _first_non_finite(node: Any, path: str = "") -> str | None:
+    """The JSON pointer of the first NaN or infinite number in a report, else None."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            found = _first_non_finite(v, f"{path}/{escape_pointer_token(k)}")
+            if found is not None:
+                return found
+    elif isinstance(node, list | tuple):
+        for i, v in enumerate(node):
+            found = _first_non_finite(v, f"{path}/{i}")
+            if found is not None:
+                return found
+    elif isinstance(node, float | np.floating) and not math.isfinite(float(node)):
+        return path or "/"
+    return None
 
 
 def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams) -> dict[str, Any]:
@@ -109,8 +158,9 @@ def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams)
                                        code="missing")])
     chip = params.chip()
     try:
-        return analyze_recording(data, fs_hz=fs, units=params.units, chip=chip, kind=params.kind,
-                                 source=params.source)
+        with np.errstate(all="ignore"):  # overflow in an extreme recording: caught below as non-finite
+            report = analyze_recording(data, fs_hz=fs, units=params.units, chip=chip, kind=params.kind,
+                                       source=params.source)
     except ValueError as exc:
         msg = str(exc)
         name = msg.split(" ", 1)[0]
@@ -119,6 +169,11 @@ def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams)
             raise ProblemError(422, "invalid-parameter", f"{where}: {msg}",
                                [FieldError(detail=msg, parameter=where, code="value_error")]) from None
         raise _bad_recording(msg) from None
+    where = _first_non_finite(report)
+    if where is not None:
+        raise _bad_recording(f"the analysis of this recording gives a non-finite {where} (a constant column, "
+                             "or values too large or too small for the rate and units given)")
+    return report
 
 
 def analyze_body(body: bytes, content_type: str, params: AnalyzeParams) -> dict[str, Any]:

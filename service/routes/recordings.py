@@ -7,22 +7,33 @@ from typing import Annotated, Any
 import anyio.to_thread
 from fastapi import APIRouter, Depends, Query, Request
 
-from service.analyze import AnalyzeParams, Kind, Units, analyze_body
-from service.limits import read_body
+from service.analyze import UPLOAD_TYPES, AnalyzeParams, Kind, Units, analyze_body
+from service.limits import read_body, require_content_type
+from service.problems import ProblemError
 from service.routes import problem_responses
+from service.schemas.recording import RecordingUpload
 from service.state import ServiceState, get_state
 
 router = APIRouter(prefix="/v1/recordings", tags=["recordings"])
 State = Annotated[ServiceState, Depends(get_state)]
 
+# A CSV the fuzzer (and a reader) can make valid: the column header, then integer rows (the
+# server also reads other column orders, extra columns and `key,value` lines before the header).
+_CSV_PATTERN = r"^(Fs,[1-9]\n)?ax,ay,az,gx,gy,gz\n(-?[0-9]{1,5}(,-?[0-9]{1,5}){5}\n){2,40}$"
+
 _BODY = {
     "requestBody": {
         "required": True,
-        "description": "The recording: CSV with columns ax,ay,az,gx,gy,gz (optional `Fs,<rate>` header "
-                       "line, as the packaged MPU-6050 recordings) or NPY: a numeric (N, 6) array in that "
-                       "order or a structured array with those fields.",
-        "content": {"text/csv": {"schema": {"type": "string"}},
-                    "application/x-npy": {"schema": {"type": "string", "format": "binary"}}},
+        "description": "The recording, one of (by Content-Type): `text/csv` with columns ax,ay,az,gx,gy,gz "
+                       "(any order; optional `key,value` lines such as `Fs,100` before the header, as the "
+                       "packaged MPU-6050 recordings); `application/x-npy` (also sent as "
+                       "`application/octet-stream`): a numeric (N, 6) array in that order or a structured "
+                       "array with those fields; `application/json`: `{\"fs_hz\": rate, \"rows\": "
+                       "[[ax, ay, az, gx, gy, gz], ...]}`. The analysis needs at least 10 s of samples.",
+        "content": {"text/csv": {"schema": {"type": "string", "pattern": _CSV_PATTERN}},
+                    "application/x-npy": {"schema": {"type": "string", "format": "binary"}},
+                    "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+                    "application/json": {"schema": RecordingUpload.model_json_schema()}},
     }
 }
 
@@ -36,7 +47,7 @@ _BODY = {
                 "and `scenario.sensor`: a ready sensor section so the simulator reproduces this chip. "
                 "Give dlpf_cfg and smplrt_div (the settings it was recorded with) to get pre-filter noise "
                 "for the chip chain; see docs/validation.md.",
-    responses=problem_responses(400, 413, 422),
+    responses=problem_responses(400, 413, 415, 422),
     openapi_extra=_BODY,
 )
 async def analyze_recording_route(
@@ -52,8 +63,14 @@ async def analyze_recording_route(
     kind: Annotated[Kind, Query(description="auto, rest or multi_pose")] = "auto",
     source: Annotated[str, Query(max_length=200, description="a name for the recording, echoed")] = "upload",
 ) -> dict[str, Any]:
-    body = await read_body(request, state.settings.max_message_bytes)
+    media = require_content_type(request, UPLOAD_TYPES)
+    try:
+        body = await read_body(request, state.settings.max_message_bytes)
+    except ProblemError as exc:
+        if exc.status != 400:  # read_body's 400 is the empty body; say what this endpoint wants
+            raise
+        raise ProblemError(400, "malformed-recording", "the request body is empty: send the recording "
+                           f"({', '.join(UPLOAD_TYPES)})") from None
     params = AnalyzeParams(fs_hz=fs_hz, units=units, fs_sel=fs_sel, afs_sel=afs_sel, dlpf_cfg=dlpf_cfg,
                            smplrt_div=smplrt_div, kind=kind, source=source)
-    return await anyio.to_thread.run_sync(analyze_body, body, request.headers.get("content-type", ""),
-                                          params)
+    return await anyio.to_thread.run_sync(analyze_body, body, media, params)
