@@ -45,7 +45,30 @@ class Batch:
         return h
 
 
-def convert(doc: Scenario) -> ConvertedScenario:
+def trajectory_rows_problem(doc: Scenario, max_rows: int) -> ProblemError | None:
+    """A 413 naming the recorded trajectory (``times_s``) with more than ``max_rows`` rows, else
+    None: the per-request bound on the cost of a recorded motion (its splines are built from
+    every row), whatever the body limit lets through."""
+    att, lin = doc.motion.attitude, doc.motion.linear
+    for where, table in (("/motion/attitude", att), ("/motion/linear", lin)):
+        times = getattr(table, "times_s", None)
+        if times is not None and len(times) > max_rows:
+            return ProblemError(
+                413, "trajectory-too-large",
+                f"{where}/times_s has {len(times)} rows; this server accepts at most {max_rows} "
+                "(IMUTWIN_MAX_TRAJECTORY_ROWS): resample the trajectory",
+                [FieldError(detail=f"{len(times)} rows > {max_rows}", pointer=f"{where}/times_s",
+                            code="too_many_rows")],
+                extra={"rows": len(times), "max_trajectory_rows": max_rows})
+    return None
+
+
+def convert(doc: Scenario, *, max_trajectory_rows: int | None = None) -> ConvertedScenario:
+    """The scenario in core terms, or a problem (422; 413 past ``max_trajectory_rows``)."""
+    if max_trajectory_rows is not None:
+        too_many = trajectory_rows_problem(doc, max_trajectory_rows)
+        if too_many is not None:
+            raise too_many
     try:
         return scenario_to_config(doc)
     except ScenarioError as exc:
@@ -66,10 +89,11 @@ def prepare_batch(
     max_samples: int | None,
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
+    max_trajectory_rows: int | None = None,
 ) -> Batch:
     """Convert, check the sample limit, start the simulation and compute its first block
     (so that a scenario the core refuses is a 422 before any byte of the batch is sent)."""
-    conv = convert(doc)
+    conv = convert(doc, max_trajectory_rows=max_trajectory_rows)
     n = conv.config.n_samples
     if max_samples is not None and n > max_samples:
         raise ProblemError(
@@ -108,9 +132,10 @@ def parse_and_prepare(
     max_samples: int | None,
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
+    max_trajectory_rows: int | None = None,
 ) -> Batch:
     return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, max_json_bytes=max_json_bytes,
-                         on_samples=on_samples)
+                         on_samples=on_samples, max_trajectory_rows=max_trajectory_rows)
 
 
 __all__ = ["MEDIA_TYPES", "Batch", "batch_meta", "convert", "parse_and_prepare", "prepare_batch"]

@@ -28,6 +28,7 @@ PROBLEM_TYPES: dict[str, str] = {
     "invalid-recording": "The uploaded recording cannot be analysed",
     "batch-too-large": "The batch has more samples than this server returns at once",
     "body-too-large": "The request body is larger than this server accepts",
+    "trajectory-too-large": "The recorded trajectory has more rows than this server accepts",
     "unsupported-media-type": "The request body's Content-Type is not accepted here",
     "not-acceptable": "None of the accepted media types can be produced",
     "not-found": "Not found",

@@ -33,6 +33,10 @@ class Settings(BaseSettings):
         default=256 * 1024 * 1024, ge=1024, le=64 * 1024**3,
         description="columnar JSON gathers the batch's columns in memory first: at most this many bytes "
                     "of arrays (8 per value, 2 per count); more is a 413 (CSV, NDJSON and NPY stream)")
+    max_trajectory_rows: int = Field(
+        default=200_000, ge=2, le=100_000_000,
+        description="most rows of a recorded trajectory (motion times_s) a scenario may hold; more is a 413 "
+                    "naming the array (building the rotation spline costs ~1 s per 100,000 rows)")
     max_streams: int = Field(
         default=8, ge=1, le=10_000, description="concurrent sample streams; more is a 429")
     max_devices: int = Field(default=8, ge=1, le=10_000, description="concurrent emulated devices")

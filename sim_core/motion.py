@@ -11,6 +11,7 @@ All quantities are SI inside the core: rad, rad/s, rad/s^2, m/s^2.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
@@ -206,7 +207,6 @@ class RecordedAttitudeLaw:
 
     times_s: Array
     q_nb: Array
-    _spline: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if np.shape(self.q_nb) != (np.size(self.times_s), 4):
@@ -222,9 +222,13 @@ class RecordedAttitudeLaw:
             raise ValueError(f"q_nb must be unit quaternions; row {bad} has norm {norm[bad]:.9g}")
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "q_nb", q)
-        # scipy is scalar-last.
-        spline = RotationSpline(t, Rotation.from_quat(q[:, [1, 2, 3, 0]]))
-        object.__setattr__(self, "_spline", spline)
+
+    @functools.cached_property
+    def _spline(self) -> RotationSpline:
+        """Built on first use, not on construction: it is most of the cost of a long
+        trajectory (0.9 s of 2 s for 85,000 rows), and validating a scenario needs only the
+        checks above (the spline cannot fail on strictly increasing times and unit quaternions)."""
+        return RotationSpline(self.times_s, Rotation.from_quat(self.q_nb[:, [1, 2, 3, 0]]))  # scalar-last
 
     @classmethod
     def from_euler(cls, times_s: Array, euler_rad: Array) -> RecordedAttitudeLaw:

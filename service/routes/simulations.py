@@ -60,6 +60,7 @@ async def create_simulation(
     body = await read_body(request, state.settings.max_message_bytes)
     batch = await anyio.to_thread.run_sync(partial(
         parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
-        max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc))
+        max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc,
+        max_trajectory_rows=state.settings.max_trajectory_rows))
     # A sync iterator: Starlette pulls each chunk in a worker thread (iterate_in_threadpool).
     return StreamingResponse(batch.chunks, media_type=batch.media_type, headers=batch.headers(fmt))

@@ -120,7 +120,12 @@ class ScenarioFactsInfo(Out):
 
 class ValidateResponse(Out):
     scenario: dict[str, Any] = Field(
-       description="the scenario document with every default filled in (schema: Scenario)")
+       description="the scenario document with every default filled in (schema: Scenario), its long "
+                   "arrays summarised unless echo=full (see `summarised`)")
+    summarised: list[str] = Field(
+        default_factory=list,
+        description="JSON pointers of the arrays replaced by {summary: 'array', length, first, last, min, "
+                    "max} in `scenario` (empty with echo=full)")
     facts: ScenarioFactsInfo
 
 
