@@ -5,8 +5,9 @@ header lines such as ``Fs,100``; the format of the packaged MPU-6050 recordings)
 numeric ``(N, 6)`` array in that column order, or a structured array with those fields; its
 header is checked against the body before anything is allocated, pickles are never read) or
 JSON ``{"fs_hz": ..., "rows": [[ax, ay, az, gx, gy, gz], ...]}``. An unreadable file is a 400
-``malformed-recording``; a readable one with wrong contents (shape, dtype, NaN) or one whose
-analysis is not finite is a 422 ``invalid-recording``. The
+``malformed-recording``; a readable one with wrong contents (shape, dtype, NaN, a constant
+column) is a 422 ``invalid-recording``. A term of the report that comes out NaN or infinite
+is sent as null and its pointer listed in the report's ``non_finite``. The
 analysis itself is :func:`sim_core.characterise.analyze_recording`; this module only parses,
 validates the parameters and names what is wrong.
 """
@@ -25,7 +26,13 @@ from service.problems import FieldError, ProblemError, escape_pointer_token, val
 from service.schemas.recording import RecordingUpload
 from sim_core.characterise import analyze_recording
 from sim_core.chip.chain import Mpu6050Settings
-from sim_core.recordings import UnreadableRecording, packaged_raw, parse_recording_csv, parse_recording_npy
+from sim_core.recordings import (
+    COLUMNS,
+    UnreadableRecording,
+    packaged_raw,
+    parse_recording_csv,
+    parse_recording_npy,
+)
 
 Units = Literal["counts", "si"]
 Kind = Literal["auto", "rest", "multi_pose"]
@@ -131,21 +138,26 @@ def parse_upload(body: bytes, content_type: str) -> tuple[np.ndarray, float | No
     return raw.data, raw.fs_hz
 
 
-def _first_non_finite(node: Any, path: str = "") -> str | None:
-    """The JSON pointer of the first NaN or infinite number in a report, else None."""
+def finite_report(node: Any, path: str = "", found: list[str] | None = None) -> tuple[Any, list[str]]:
+    """``node`` (a report) with every NaN or infinite number replaced by None (JSON has no such
+    numbers), and the JSON pointers of those replaced: a degenerate term (say, the condition
+    number of a singular calibration) does not cost the client the rest of the report."""
+    found = [] if found is None else found
     if isinstance(node, dict):
-        for k, v in node.items():
-            found = _first_non_finite(v, f"{path}/{escape_pointer_token(k)}")
-            if found is not None:
-                return found
-    elif isinstance(node, list | tuple):
-        for i, v in enumerate(node):
-            found = _first_non_finite(v, f"{path}/{i}")
-            if found is not None:
-                return found
-    elif isinstance(node, float | np.floating) and not math.isfinite(float(node)):
-        return path or "/"
-    return None
+        out = {k: finite_report(v, f"{path}/{escape_pointer_token(k)}", found)[0] for k, v in node.items()}
+        return out, found
+    if isinstance(node, list | tuple):
+        return [finite_report(v, f"{path}/{i}", found)[0] for i, v in enumerate(node)], found
+    if isinstance(node, float | np.floating) and not math.isfinite(float(node)):
+        found.append(path or "/")
+        return None, found
+    return node, found
+
+
+def _constant_column(data: np.ndarray) -> str | None:
+    """The first of the six columns that never changes (no noise to analyse), else None."""
+    flat = np.flatnonzero(np.all(data == data[:1], axis=0))
+    return COLUMNS[int(flat[0])] if flat.size else None
 
 
 def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams) -> dict[str, Any]:
@@ -157,8 +169,12 @@ def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams)
                            [FieldError(detail="required: the recording states no rate", parameter="fs_hz",
                                        code="missing")])
     chip = params.chip()
+    constant = _constant_column(data)
+    if constant is not None:
+        raise _bad_recording(f"column {constant} is constant ({data[0, COLUMNS.index(constant)]!r} in every "
+                             "row): there is no noise to characterise")
     try:
-        with np.errstate(all="ignore"):  # overflow in an extreme recording: caught below as non-finite
+        with np.errstate(all="ignore"):  # overflow in an extreme recording: reported as non_finite below
             report = analyze_recording(data, fs_hz=fs, units=params.units, chip=chip, kind=params.kind,
                                        source=params.source)
     except ValueError as exc:
@@ -169,10 +185,9 @@ def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams)
             raise ProblemError(422, "invalid-parameter", f"{where}: {msg}",
                                [FieldError(detail=msg, parameter=where, code="value_error")]) from None
         raise _bad_recording(msg) from None
-    where = _first_non_finite(report)
-    if where is not None:
-        raise _bad_recording(f"the analysis of this recording gives a non-finite {where} (a constant column, "
-                             "or values too large or too small for the rate and units given)")
+    report, non_finite = finite_report(report)
+    if non_finite:
+        report["non_finite"] = non_finite
     return report
 
 

@@ -73,7 +73,9 @@ class WarmupTemperature:
 
     def at(self, t_s: Array) -> Array:
         t = np.maximum(np.asarray(t_s, dtype=np.float64), 0.0)
-        return self.ambient_degc + self.rise_degc * -np.expm1(-t / self.tau_s)
+        with np.errstate(over="ignore"):  # a tiny tau_s: t / tau_s -> inf, exp(-inf) = 0, the warm limit
+            x = t / self.tau_s
+        return self.ambient_degc + self.rise_degc * -np.expm1(-x)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from service.analyze import finite_report
 from service.app import create_app
 from service.settings import Settings
 
@@ -173,3 +174,20 @@ def test_problems_name_the_header_row_and_column(client):
     assert "row 7, column gy" in r.json()["detail"]
     r = client.post(ANALYZE, params=FS, headers=CSV, content=b"")
     assert "recording" in r.json()["detail"] and "scenario" not in r.json()["detail"]
+
+
+def test_finite_report_nulls_and_lists_non_finite_terms():
+    report = {"a": {"b": [1.0, float("nan")], "c": np.float64(np.inf)}, "d": "text", "e": 2}
+    out, where = finite_report(report)
+    assert out == {"a": {"b": [1.0, None], "c": None}, "d": "text", "e": 2}
+    assert where == ["/a/b/1", "/a/c"] and report["a"]["b"][1] != report["a"]["b"][1]  # input untouched
+
+
+def test_warmup_with_the_smallest_tau_simulates(client):
+    # found by the fuzzer: tau_s = 5e-324 (schema: > 0) overflowed t / tau_s with a RuntimeWarning,
+    # an error under this suite's filterwarnings; exp(-inf) = 0 is the right (fully warm) limit
+    doc = scenario(temperature={"type": "warmup", "ambient_degc": 20.0, "rise_degc": 5.0, "tau_s": 5e-324},
+                   output={"fields": ["temperature"]})
+    r = client.post("/v1/simulations", params={"format": "json"}, headers=JSON, content=doc)
+    assert r.status_code == 200, r.text[:300]
+    assert r.json()["columns"]["temp_degc"][-1] == pytest.approx(25.0)

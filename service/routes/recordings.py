@@ -17,9 +17,10 @@ from service.state import ServiceState, get_state
 router = APIRouter(prefix="/v1/recordings", tags=["recordings"])
 State = Annotated[ServiceState, Depends(get_state)]
 
-# A CSV the fuzzer (and a reader) can make valid: the column header, then integer rows (the
-# server also reads other column orders, extra columns and `key,value` lines before the header).
-_CSV_PATTERN = r"^(Fs,[1-9]\n)?ax,ay,az,gx,gy,gz\n(-?[0-9]{1,5}(,-?[0-9]{1,5}){5}\n){2,40}$"
+# A CSV the fuzzer (and a reader) can make valid: a rate, the column header, then enough integer
+# rows for the analysis (>= 16 samples and >= 10 s); the server also reads other column orders,
+# extra columns, other `key,value` lines before the header and no rate line (then fs_hz is needed).
+_CSV_PATTERN = r"^Fs,[12]\nax,ay,az,gx,gy,gz\n(-?[0-9]{1,5}(,-?[0-9]{1,5}){5}\n){20,60}$"
 
 _BODY = {
     "requestBody": {

@@ -7,6 +7,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_core.allan import MIN_SAMPLES  # the fewest samples the Allan analysis reads
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
@@ -20,4 +22,5 @@ class RecordingUpload(BaseModel):
     fs_hz: float | None = Field(default=None, gt=0, le=100_000, allow_inf_nan=False,
                                 description="sample rate, Hz (else the fs_hz query parameter)")
     rows: list[tuple[Finite, Finite, Finite, Finite, Finite, Finite]] = Field(
-        min_length=2, description="one row per sample: ax, ay, az, gx, gy, gz")
+        min_length=MIN_SAMPLES, description="one row per sample: ax, ay, az, gx, gy, gz (the analysis needs "
+                                            f"at least {MIN_SAMPLES} samples and 10 s)")

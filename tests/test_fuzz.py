@@ -1,0 +1,89 @@
+"""Property-based fuzzing of the whole REST API from its own OpenAPI document (schemathesis).
+
+Every operation gets generated requests (valid and invalid by its schema) through the ASGI
+app, and every response is checked: no 5xx, a status code the operation documents, the
+documented content type and schema, invalid data refused with a 4xx. The run is bounded and
+seeded so CI is reproducible: ``IMUTWIN_FUZZ_EXAMPLES`` examples per operation (default 125:
+about 1,000 cases over the 8 operations), seed ``IMUTWIN_FUZZ_SEED``. ``make fuzz`` runs the
+long version (>= 10,000 cases). The app's limits are small so no generated scenario can be a
+large simulation (20,000 samples per batch, 256 KiB bodies).
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import re
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis")  # the `test` extra; `pip install -e '.[test]'`
+from hypothesis import HealthCheck, reject, settings  # noqa: E402  (hypothesis comes with schemathesis)
+from hypothesis import seed as hypothesis_seed  # noqa: E402
+
+from service.app import create_app  # noqa: E402
+from service.settings import Settings  # noqa: E402
+
+EXAMPLES = int(os.environ.get("IMUTWIN_FUZZ_EXAMPLES", "125"))
+SEED = int(os.environ.get("IMUTWIN_FUZZ_SEED", "20261216"))
+FUZZ_SETTINGS = Settings(max_samples_per_batch=20_000, max_message_bytes=256 * 1024,
+                         max_json_batch_bytes=1024 * 1024)
+
+# Every built-in check is on (schemathesis' default). Two get the statuses this API uses for
+# them: a 413 (body or batch over a limit) is a refusal of invalid data as good as a 400; and
+# a schema-valid request may still be refused with 413 (over the fuzz app's small limits),
+# 422 (constraints across fields the JSON schema cannot state, e.g. times_s and q_nb of equal
+# length; sim_core's own checks), 406 (an Accept the endpoint cannot produce), 404 (a preset
+# name that does not exist) or 400 (binary bytes that are not an NPY file: the schema of a
+# binary body cannot say "NPY").
+CONFIG = schemathesis.config.SchemathesisConfig.from_dict({
+    "seed": SEED,
+    "phases": {"coverage": {"enabled": os.environ.get("IMUTWIN_FUZZ_COVERAGE", "1") == "1"}},
+    "checks": {
+        "negative_data_rejection": {"expected-statuses": ["400", "404", "405", "406", "413", "415", "422"]},
+        "positive_data_acceptance": {"expected-statuses": ["2xx", "400", "404", "406", "413", "422"]},
+    },
+})
+# NPY uploads go on the wire as the bytes generated for their `format: binary` schema
+schemathesis.serializer.alias("application/x-npy", "application/octet-stream")
+schema = schemathesis.openapi.from_asgi("/openapi.json", create_app(FUZZ_SETTINGS), config=CONFIG)
+
+pytestmark = pytest.mark.fuzz
+
+
+# 5xx the fuzzer found that belong to another change of issue 9 (defect 1: conversion errors
+# in service/convert.py and the schema's bounds), as (exception type, message pattern). A
+# matching case is discarded (hypothesis `reject`), not passed: delete the entry when its fix
+# lands and the run must stay green. Reproducers are in the module's docstring of the fix.
+STATUSES: collections.Counter[tuple[str, int]] = collections.Counter()  # (operation, status) -> cases
+KNOWN_ELSEWHERE: list[tuple[type[BaseException], str]] = [
+    # rate_limit_dps / accel_limit_dps2 = 5e-324 underflows to 0 rad/s (defect 1, issue 9)
+    (ValueError, r"^slope_limit must be > 0, got 0\.0"),
+]
+
+
+def _known_elsewhere(exc: BaseException) -> bool:
+    return any(isinstance(exc, kind) and re.search(pattern, str(exc)) for kind, pattern in KNOWN_ELSEWHERE)
+
+
+@schema.parametrize()
+@hypothesis_seed(SEED)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=False, database=None,
+          suppress_health_check=list(HealthCheck))
+def test_api_conforms_to_its_openapi(case):
+    try:
+        response = case.call_and_validate()
+        STATUSES[(case.operation.label, response.status_code)] += 1
+    except Exception as exc:
+        if _known_elsewhere(exc):
+            reject()
+        raise
+
+
+def test_the_fuzzer_made_valid_recordings():
+    """The analyze schema lets the fuzzer build recordings the service accepts (before issue 9
+    it never did, so the success path was never fuzzed). Runs after the fuzz test above."""
+    analyzed = {status: n for (op, status), n in STATUSES.items() if op == "POST /v1/recordings/analyze"}
+    if not analyzed:
+        pytest.skip("the fuzz test of /v1/recordings/analyze did not run in this session")
+    assert analyzed.get(200, 0) > 0, analyzed
