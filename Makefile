@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: serve test lint check bench openapi docs clean
+.PHONY: serve test lint check bench openapi docs clean fuzz
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -22,6 +22,13 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check sim_core service tests bench tools
 	$(VENV)/bin/mypy
+
+# A long schemathesis run (tests/test_fuzz.py): every boundary case of the coverage phase plus
+# FUZZ_EXAMPLES generated cases per operation (8 operations: >= 10,000 cases), seed FUZZ_SEED.
+FUZZ_EXAMPLES ?= 1500
+FUZZ_SEED ?= 20261216
+fuzz: $(STAMP)
+	IMUTWIN_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) IMUTWIN_FUZZ_SEED=$(FUZZ_SEED) $(VENV)/bin/pytest tests/test_fuzz.py -p no:cacheprovider
 
 bench: $(STAMP)
 	$(PY) bench/bench_core.py

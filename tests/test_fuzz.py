@@ -24,7 +24,7 @@ from hypothesis import seed as hypothesis_seed  # noqa: E402
 from service.app import create_app  # noqa: E402
 from service.settings import Settings  # noqa: E402
 
-EXAMPLES = int(os.environ.get("IMUTWIN_FUZZ_EXAMPLES", "125"))
+EXAMPLES = int(os.environ.get("IMUTWIN_FUZZ_EXAMPLES", "60"))
 SEED = int(os.environ.get("IMUTWIN_FUZZ_SEED", "20261216"))
 FUZZ_SETTINGS = Settings(max_samples_per_batch=20_000, max_message_bytes=256 * 1024,
                          max_json_batch_bytes=1024 * 1024)
