@@ -11,7 +11,7 @@ _DESCRIPTIONS = {
     404: "Not found",
     406: "None of the media types in Accept can be produced",
     413: "Too large (request body, or batch over the sample limit)",
-    415: "The body's Content-Type is missing or not one this endpoint reads (see Accept-Post)",
+    415: "The body's Content-Type is missing or not one this endpoint reads",
     422: "Invalid scenario or parameter; `errors` names every bad field by JSON pointer",
     429: "Too many concurrent streams or requests (see Retry-After)",
     503: "Not ready, or busy (see Retry-After)",
