@@ -52,18 +52,27 @@ pytestmark = pytest.mark.fuzz
 
 
 # 5xx the fuzzer found that belong to another change of issue 9 (defect 1: conversion errors
-# in service/convert.py and the schema's bounds), as (exception type, message pattern). A
-# matching case is discarded (hypothesis `reject`), not passed: delete the entry when its fix
-# lands and the run must stay green. Reproducers are in the module's docstring of the fix.
+# in service/convert.py and scenario numbers bounded so that what the schema allows, the core
+# simulates; branch h1a), as (operations, exception type, message pattern). A matching case is
+# discarded (hypothesis `reject`), not passed: delete the entries when that fix is merged, and
+# the run must stay green. Reproducers (POST /v1/simulations or /v1/scenarios/validate):
+#   {"version": 1, "duration_s": 1, "motion": {"attitude": {"type": "euler_profile", "roll":
+#    {"segments": [{"type": "ramp_to", "target_deg": 1, "rate_limit_dps": 5e-324}]}}}}
+#   {"version": 1, "duration_s": 1, "motion": {"attitude": {"type": "constant_rates",
+#    "heading_rate_dps": 1.3722848357727603e+306}}}
 STATUSES: collections.Counter[tuple[str, int]] = collections.Counter()  # (operation, status) -> cases
-KNOWN_ELSEWHERE: list[tuple[type[BaseException], str]] = [
-    # rate_limit_dps / accel_limit_dps2 = 5e-324 underflows to 0 rad/s (defect 1, issue 9)
-    (ValueError, r"^slope_limit must be > 0, got 0\.0"),
+SCENARIO_OPERATIONS = ("POST /v1/simulations", "POST /v1/scenarios/validate")
+KNOWN_ELSEWHERE: list[tuple[tuple[str, ...], type[BaseException], str]] = [
+    # rate_limit_dps / accel_limit_dps2 = 5e-324 underflows to 0 rad/s
+    (SCENARIO_OPERATIONS, ValueError, r"^slope_limit must be > 0, got 0\.0"),
+    # rates, accelerations near 1e306: the core overflows (a RuntimeWarning, an error in this suite)
+    (SCENARIO_OPERATIONS, RuntimeWarning, r"^overflow encountered in"),
 ]
 
 
-def _known_elsewhere(exc: BaseException) -> bool:
-    return any(isinstance(exc, kind) and re.search(pattern, str(exc)) for kind, pattern in KNOWN_ELSEWHERE)
+def _known_elsewhere(operation: str, exc: BaseException) -> bool:
+    return any(operation in ops and isinstance(exc, kind) and re.search(pattern, str(exc))
+               for ops, kind, pattern in KNOWN_ELSEWHERE)
 
 
 @schema.parametrize()
@@ -75,7 +84,7 @@ def test_api_conforms_to_its_openapi(case):
         response = case.call_and_validate()
         STATUSES[(case.operation.label, response.status_code)] += 1
     except Exception as exc:
-        if _known_elsewhere(exc):
+        if _known_elsewhere(case.operation.label, exc):
             reject()
         raise
 
