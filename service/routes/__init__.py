@@ -14,8 +14,8 @@ _DESCRIPTIONS = {
     413: "Too large (request body, or batch over the sample limit)",
     415: "The body's Content-Type is missing or not one this endpoint reads",
     422: "Invalid scenario or parameter; `errors` names every bad field by JSON pointer",
-    429: "Too many concurrent streams",
-    503: "Not ready, or overloaded: no batch generation slot came free in time (with Retry-After)",
+    429: "Too many concurrent streams or device sessions, server-wide or for this client (Retry-After)",
+    503: "Not ready, or overloaded: no batch generation slot came free in time (see Retry-After)",
 }
 
 

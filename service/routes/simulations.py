@@ -66,7 +66,8 @@ async def create_simulation(
     try:
         batch = await anyio.to_thread.run_sync(partial(
             parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
-            max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc))
+            max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc,
+            max_trajectory_rows=state.settings.max_trajectory_rows))
     except BaseException:
         state.batches.release()
         raise
