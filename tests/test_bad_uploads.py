@@ -184,10 +184,15 @@ def test_finite_report_nulls_and_lists_non_finite_terms():
 
 
 def test_warmup_with_the_smallest_tau_simulates(client):
-    # found by the fuzzer: tau_s = 5e-324 (schema: > 0) overflowed t / tau_s with a RuntimeWarning,
-    # an error under this suite's filterwarnings; exp(-inf) = 0 is the right (fully warm) limit
-    doc = scenario(temperature={"type": "warmup", "ambient_degc": 20.0, "rise_degc": 5.0, "tau_s": 5e-324},
+    # found by the fuzzer: tau_s = 5e-324 overflowed t / tau_s with a RuntimeWarning (an error under
+    # this suite's filterwarnings). The schema now bounds tau_s below by 1e-6 s (schemas/scenario.py);
+    # the smallest allowed value must simulate, fully warm (exp(-t / tau) = 0), and 5e-324 is a 422 there.
+    doc = scenario(temperature={"type": "warmup", "ambient_degc": 20.0, "rise_degc": 5.0, "tau_s": 1e-6},
                    output={"fields": ["temperature"]})
     r = client.post("/v1/simulations", params={"format": "json"}, headers=JSON, content=doc)
     assert r.status_code == 200, r.text[:300]
     assert r.json()["columns"]["temp_degc"][-1] == pytest.approx(25.0)
+    doc = scenario(temperature={"type": "warmup", "ambient_degc": 20.0, "rise_degc": 5.0, "tau_s": 5e-324},
+                   output={"fields": ["temperature"]})
+    r = client.post("/v1/simulations", params={"format": "json"}, headers=JSON, content=doc)
+    assert r.status_code == 422 and r.json()["pointer"] == "/temperature/tau_s", r.text[:300]

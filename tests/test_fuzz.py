@@ -63,7 +63,7 @@ pytestmark = pytest.mark.fuzz
 STATUSES: collections.Counter[tuple[str, int]] = collections.Counter()  # (operation, status) -> cases
 SCENARIO_OPERATIONS = ("POST /v1/simulations", "POST /v1/scenarios/validate")
 # 5xx found by the fuzzer and owned elsewhere, discarded with their reproducer while open. None now:
-# rate_limit_dps = 5e-324 and rates near 1e306 were fixed with the schema bounds (service/schemas/scenario.py).
+# rate_limit_dps = 5e-324 and rates near 1e306 were fixed by the schema bounds (schemas/scenario.py).
 KNOWN_ELSEWHERE: list[tuple[tuple[str, ...], type[BaseException], str]] = []
 
 
