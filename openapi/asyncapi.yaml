@@ -9,12 +9,17 @@ info:
     described by the same document a `POST /v1/simulations` takes). The operations below are
     the server's: `receive` is a message the client sends, `send` one the server sends.
 
-    **Handshake.** Before the upgrade the server checks the path, the `Origin` (browsers: the
-    service's own origin, or one listed in `IMUTWIN_CORS_ORIGINS`; `*` for any) and a free slot
-    (`IMUTWIN_MAX_STREAMS`, `IMUTWIN_MAX_DEVICES`). A refusal is an HTTP response with an
-    RFC 9457 problem body (`application/problem+json`): 403 `origin-not-allowed`, 404
-    `not-found`, 429 `too-many-streams` with `Retry-After: 1` (also for devices). Browsers do
-    not show the body of a refused handshake: the connection just fails (close code 1006).
+    **Handshake.** Before the upgrade the server checks the path, the API key (only when the
+    server has keys: `Authorization: Bearer KEY`, `X-API-Key: KEY`, the subprotocols
+    `imutwin.v1` and `bearer.KEY` - the server then answers `imutwin.v1` - or `?api_key=KEY`),
+    the `Origin` (browsers: the CORS rule of the REST side - the service's own origin, one
+    listed in `IMUTWIN_CORS_ORIGINS`, any real origin for `*`; `null` only when listed) and a
+    free slot (`IMUTWIN_MAX_STREAMS`, `IMUTWIN_MAX_DEVICES`, and per client
+    `IMUTWIN_MAX_STREAMS_PER_CLIENT`, `IMUTWIN_MAX_DEVICES_PER_CLIENT`). A refusal is an HTTP
+    response with an RFC 9457 problem body (`application/problem+json`): 401 `unauthorized`
+    (with `WWW-Authenticate: Bearer`), 403 `origin-not-allowed`, 404 `not-found`, 429
+    `too-many-streams` with `Retry-After: 1` (also for devices). Browsers do not show the body
+    of a refused handshake: the connection just fails (close code 1006).
 
     **Per-message deflate** is off unless the URL asks for it with `?deflate=1` (browsers offer
     it on every connection; compressing every frame costs the server more than sending it).
@@ -29,7 +34,8 @@ info:
     | close code | when |
     |---:|---|
     | 1000 | normal end: after `end` (a stream finished or was stopped; a device session reached its time limit) |
-    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close`, a stream paused for more than 600 s |
+    | 1001 | going away: the server is shutting down (SIGTERM); after `end` with reason `shutdown` |
+    | 1008 | policy: a malformed or invalid message, a limit (stream duration, frame size, device time), no first message within 10 s, a real-time client too slow under policy `close`, a stream paused for more than 600 s, a device session without a request for IMUTWIN_DEVICE_IDLE_TIMEOUT_S (60 s; `device-idle`) |
     | 1009 | a message over the size limit |
     | 1011 | an internal error (logged by the server) |
     | 1012 | the server is restarting (sent by uvicorn at shutdown) |
@@ -521,7 +527,7 @@ components:
             type: integer
     StreamEnd:
       name: end
-      title: The stream ended (server), then close 1000
+      title: The stream ended (server), then close 1000 (1001 for reason `shutdown`)
       payload:
         type: object
         required: [type, reason, stream_id, n_samples, frames_sent, samples_sent, gaps, samples_skipped,
@@ -530,7 +536,7 @@ components:
           type:
             const: end
           reason:
-            enum: [complete, stopped]
+            enum: [complete, stopped, shutdown]
           stream_id:
             type: string
           n_samples:
@@ -787,7 +793,7 @@ components:
         format: binary
     DeviceEnd:
       name: end
-      title: The session reached its time limit (server), then close 1000
+      title: The session reached its time limit (server), then close 1000; or the server shuts down, then close 1001
       payload:
         type: object
         required: [type, reason, time_limit_s, t_s, samples_taken]
@@ -795,7 +801,7 @@ components:
           type:
             const: end
           reason:
-            const: time_limit
+            enum: [time_limit, shutdown]
           time_limit_s:
             type: number
           t_s:

@@ -9,20 +9,34 @@ from contextlib import asynccontextmanager
 from http import HTTPStatus
 from typing import Any
 
+import anyio
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.cors import CORSMiddleware
+from starlette.requests import ClientDisconnect
 
-from service.metrics import MetricsMiddleware
+from service.auth import ApiKeyMiddleware, ApiKeys, cors_options, redact_keys_in_logs
+from service.metrics import CLIENT_CLOSED, MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
-from service.routes import dashboard, devices, health, presets, recordings, scenarios, simulations, streams
+from service.routes import (
+    dashboard,
+    devices,
+    docs,
+    health,
+    presets,
+    recordings,
+    scenarios,
+    simulations,
+    streams,
+)
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
 from service.state import ServiceState
+from service.ws.common import DRAIN_STATE_KEY, GoingAway
 from service.ws.engine import StreamEngine
 from sim_core import MODEL_VERSION
 
@@ -35,7 +49,7 @@ samples back as columnar JSON, CSV, NDJSON or NPY. Errors are RFC 9457 problem d
 """
 
 EXPOSED_HEADERS = ["X-Imutwin-Seed", "X-Imutwin-Model-Version", "X-Imutwin-Samples",
-                   "X-Imutwin-Output-Rate-Hz", "Content-Disposition"]
+                   "X-Imutwin-Output-Rate-Hz", "Content-Disposition", "Retry-After", "WWW-Authenticate"]
 
 
 def _problem(exc: ProblemError, request: Request) -> JSONResponse:
@@ -74,6 +88,14 @@ async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     return _problem(ProblemError(exc.status_code, kind, detail, headers=dict(exc.headers or {})), request)
 
 
+async def _on_client_disconnect(request: Request, exc: Exception) -> Response:
+    """The client went away mid-request (e.g. mid-upload): not a server error. One log line;
+    the 499 never reaches the client, it is what /metrics counts."""
+    log.info("client %s went away during %s %s", request.client.host if request.client else "?",
+             request.method, request.url.path)
+    return Response(status_code=CLIENT_CLOSED)
+
+
 async def _on_internal(request: Request, exc: Exception) -> JSONResponse:
     log.exception("internal error on %s %s", request.method, request.url.path, exc_info=exc)
     return _problem(ProblemError(500, "internal", "an internal error occurred; it has been logged"), request)
@@ -107,30 +129,53 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("ignoring %s: not a setting (known: %s)", name,
                         ", ".join("IMUTWIN_" + k.upper() for k in Settings.model_fields))
     log.setLevel(logging.DEBUG if settings.log_level == "trace" else settings.log_level.upper())
+    keys = ApiKeys.from_settings(settings)  # reads IMUTWIN_API_KEYS_FILE now: a bad file fails startup
     state = ServiceState(settings=settings)
 
+    going_away = GoingAway()
+
+    async def drain(within_s: float) -> None:
+        """Shutdown, first step (see service/ws/server.py ImutwinServer): /readyz turns 503,
+        WebSocket sessions end (``end``, close 1001) and new ones are refused; returns once
+        they have closed, or after ``within_s``."""
+        state.ready = False
+        going_away.begin(within_s)
+        deadline = anyio.current_time() + within_s
+        while (state.streams.held or state.devices.held) and anyio.current_time() < deadline:
+            await anyio.sleep(0.02)
+
     @asynccontextmanager
-    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:
-            yield
-        finally:
+            yield {DRAIN_STATE_KEY: drain}  # the ASGI lifespan state: how a server reaches drain()
+        finally:  # a server that shuts the app down without drain() first: sessions still end
             state.ready = False
+            going_away.begin()
 
-    app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan)
+    # docs_url/redoc_url off: FastAPI's pages load Swagger UI from a CDN; routes/docs.py serves ours
+    app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)
     app.state.imutwin = state
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
+    app.state.going_away = going_away  # WebSocket sessions end when the app shuts down
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
-              devices.router, dashboard.router, recordings.router):
+              devices.router, dashboard.router, recordings.router, docs.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
+    app.add_exception_handler(ClientDisconnect, _on_client_disconnect)
     app.add_exception_handler(Exception, _on_internal)
+    # innermost first: keys are checked inside CORS (preflights need no key, and a 401 carries
+    # the CORS headers so a page can read it), everything inside the metrics
+    if keys is not None:
+        app.add_middleware(ApiKeyMiddleware, keys=keys)
+        redact_keys_in_logs()  # ?api_key= must not end up in uvicorn's log lines
     if settings.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
-                           allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
+        app.add_middleware(CORSMiddleware, **cors_options(settings.cors_origins),
+                           allow_methods=["GET", "POST"], allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
     app.add_middleware(MetricsMiddleware, metrics=state.metrics)
 
     def openapi() -> dict[str, Any]:

@@ -1,6 +1,8 @@
 """``imutwin``: serve the API, simulate offline, list presets, print the OpenAPI document.
 
-    imutwin serve [--host H] [--port P] [--log-level L]
+    imutwin serve [--host H] [--port P] [--log-level L] [--header-timeout S] [--body-timeout S]
+                  [--keep-alive-timeout S] [--write-timeout S] [--max-connections N]
+                  [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S] [--shutdown-grace-s S]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
@@ -27,7 +29,13 @@ from pydantic import ValidationError
 from service.formats import FORMATS, Format, format_from_filename
 from service.problems import ProblemError
 
-_ENV_FLAGS = {"host": "IMUTWIN_HOST", "port": "IMUTWIN_PORT", "log_level": "IMUTWIN_LOG_LEVEL"}
+# `imutwin serve` flag (argparse dest) -> the setting it sets; exported to the environment so that
+# the factory (uvicorn runs service.app:create_app) reads the same values as the protocol.
+_ENV_FLAGS = {name: "IMUTWIN_" + name.upper() for name in (
+    "host", "port", "log_level",
+    "header_timeout_s", "body_timeout_s", "keep_alive_timeout_s", "write_timeout_s",
+    "max_connections", "max_header_bytes", "max_concurrent_batches", "batch_queue_s",
+    "shutdown_grace_s")}
 
 
 def _print_problem(exc: ProblemError, where: str) -> None:
@@ -40,7 +48,9 @@ def _settings_error(exc: ValidationError) -> int:
     print("imutwin: bad setting(s):", file=sys.stderr)
     for err in exc.errors(include_url=False):
         name = "IMUTWIN_" + ".".join(str(x) for x in err["loc"]).upper()
-        print(f"  {name}: {err['msg']} (got {err.get('input')!r})", file=sys.stderr)
+        secret = name.startswith("IMUTWIN_API_KEYS")  # never echo a key
+        got = "" if secret else f" (got {err.get('input')!r})"
+        print(f"  {name}: {err['msg']}{got}", file=sys.stderr)
     return 2
 
 
@@ -54,21 +64,36 @@ def cmd_serve(args: argparse.Namespace) -> int:
         settings = Settings(**flags)  # fail loudly here, before uvicorn starts
     except ValidationError as exc:
         return _settings_error(exc)
+    from service.auth import ApiKeys, exposure_warning
+
+    try:
+        keys = ApiKeys.from_settings(settings)  # a bad key file stops here too, not inside uvicorn
+    except (OSError, ValueError) as exc:
+        print(f"imutwin: bad setting: {exc}", file=sys.stderr)
+        return 2
+    warning = exposure_warning(settings, keys)
+    if warning is not None:
+        print(warning, file=sys.stderr)
     for attr, value in flags.items():  # the factory (uvicorn --factory) reads the environment
         os.environ[_ENV_FLAGS[attr]] = str(value)
     import gc
 
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
-    from service.ws.server import uvicorn_ws_options
+    from service.ws.server import server_class, uvicorn_options
 
     # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
     # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
     gc.freeze()
-    # the WebSocket options (deflate only on request, max_message_bytes) come from the settings
-    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                log_level=settings.log_level, proxy_headers=False, server_header=False,
-                **uvicorn_ws_options(settings))
-    return 0
+    # protocol, timeouts, caps, WebSocket options and the shutdown grace all come from the settings
+    # (one place); the server class ends WebSocket sessions first on SIGTERM
+    config = uvicorn.Config("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                            **uvicorn_options(settings))
+    server = server_class()(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:  # pragma: no cover - as uvicorn.run does
+        pass
+    return 0 if server.started else 1
 
 
 class Progress:
@@ -237,6 +262,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
     s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
     s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    s.add_argument("--shutdown-grace-s", dest="shutdown_grace_s", type=float,
+                   help="after SIGTERM, seconds running requests may take to finish "
+                        "(IMUTWIN_SHUTDOWN_GRACE_S, default 10)")
+    lim = s.add_argument_group("limits (docs/api.md, 'Limits and security'; per process)")
+    for flag, kind, what in (
+            ("header-timeout", float, "seconds for a request head (default 10)"),
+            ("body-timeout", float, "seconds for a request body after its head (default 60)"),
+            ("keep-alive-timeout", float, "seconds an idle kept-alive connection stays open (default 5)"),
+            ("write-timeout", float, "seconds a client may read nothing of a response (default 60)"),
+            ("max-connections", int, "open connections; a request past them is a 503 (default 1000)"),
+            ("max-header-bytes", int, "largest request head; more is a 431 (default 16384)"),
+            ("max-concurrent-batches", int, "batch generations at once (default 8)"),
+            ("batch-queue", float, "seconds a batch waits for a slot before its 503 (default 2)")):
+        dest = flag.replace("-", "_") + ("_s" if kind is float else "")
+        lim.add_argument(f"--{flag}", dest=dest, type=kind, metavar="S" if kind is float else "N",
+                         help=f"{_ENV_FLAGS[dest]}: {what}")
     s.set_defaults(func=cmd_serve)
 
     m = sub.add_parser("simulate", help="run a scenario offline and write the batch to a file")

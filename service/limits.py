@@ -1,72 +1,212 @@
-"""Limits the settings impose: request body size, concurrent streams (and devices)."""
+"""Limits the settings impose: request body size and read time, concurrent batch generations,
+concurrent streams (and devices). The connection-level ones (request head, write timeout,
+connections) are in service/http_guard.py."""
 
 from __future__ import annotations
 
+import math
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections import deque
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager, contextmanager
 
+import anyio
 from starlette.requests import Request
 
 from service.metrics import Gauge
 from service.problems import ProblemError
 
+# JSON request bodies: application/json only (RFC 8259: UTF-8). Not text/plain, forms or a
+# missing type: those a browser posts cross-origin without a CORS preflight. Structured-
+# syntax types (application/*+json) are not accepted either: the body is one document kind.
+JSON_BODY_TYPES = ("application/json",)
 
-async def read_body(request: Request, max_bytes: int) -> bytes:
-    """The request body, or a 413 problem as soon as it passes ``max_bytes``."""
+
+def require_content_type(request: Request, allowed: tuple[str, ...]) -> str:
+    """The request's media type (lower case, no parameters) if it is one of ``allowed``,
+    else a 415 ``unsupported-media-type`` problem naming what came and what is accepted.
+
+    A ``charset`` parameter, if given, must be ``utf-8`` (the service reads UTF-8 only).
+    Requiring a non-"simple" type (not text/plain, form or multipart) also means a browser
+    sends a CORS preflight before it posts a body from another origin (defect 8 of issue 9).
+    """
+    raw = request.headers.get("content-type")
+    want = ", ".join(allowed)
+    if raw is None or not raw.strip():
+        raise ProblemError(415, "unsupported-media-type",
+                           f"the request has no Content-Type; send the body as {want}",
+                           headers={"Accept-Post": want})
+    media, *params = (x.strip() for x in raw.split(";"))
+    media = media.lower()
+    shown = raw if len(raw) <= 100 else raw[:100] + "..."
+    if media not in allowed:
+        raise ProblemError(415, "unsupported-media-type",
+                           f"Content-Type {shown!r} is not accepted here; send the body as {want}",
+                           headers={"Accept-Post": want})
+    for p in params:
+        k, _, v = p.partition("=")
+        if k.strip().lower() == "charset" and v.strip().strip('"').lower() not in ("utf-8", "utf8"):
+            raise ProblemError(415, "unsupported-media-type",
+                               f"Content-Type {shown!r}: the body must be UTF-8 (charset=utf-8 or none)",
+                               headers={"Accept-Post": want})
+    return media
+
+
+async def read_body(request: Request, max_bytes: int, *, timeout_s: float,
+                    expected: str = "a scenario document", empty_kind: str = "malformed-json") -> bytes:
+    """The request body, or a 413 problem as soon as it passes ``max_bytes``, or a 408 (which
+    closes the connection) if it has not all arrived ``timeout_s`` after the call; an empty
+    one is a 400 ``empty_kind`` problem asking for ``expected`` (what the endpoint reads).
+
+    A client that disconnects meanwhile raises starlette's ``ClientDisconnect``: the app
+    counts it as a 499, not an error (service/app.py)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
         raise ProblemError(413, "body-too-large",
                            f"the body has {int(declared)} bytes; this server accepts at most {max_bytes}")
     chunks: list[bytes] = []
     size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > max_bytes:
-            raise ProblemError(413, "body-too-large", f"the body exceeds {max_bytes} bytes")
-        chunks.append(chunk)
+    try:
+        with anyio.fail_after(timeout_s):
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > max_bytes:
+                    raise ProblemError(413, "body-too-large", f"the body exceeds {max_bytes} bytes")
+                chunks.append(chunk)
+    except TimeoutError:
+        raise ProblemError(408, "request-timeout",
+                           f"the body did not arrive within {timeout_s:g} s ({size} bytes came)",
+                           headers={"Connection": "close"}) from None
     body = b"".join(chunks)
     if not body.strip():
-        raise ProblemError(400, "malformed-json", "the request body is empty; send a scenario document")
+        raise ProblemError(400, empty_kind, f"the request body is empty; send {expected}")
     return body
 
 
 class SlotLimiter:
-    """At most ``limit`` holders at once; one more is a 429 problem (not a queue)."""
+    """At most ``limit`` holders at once, and at most ``per_holder`` of them for any one
+    holder (a client: service.auth.client_id); one more is a 429 problem (not a queue).
+    ``what`` names the slots (``streams``, ``devices``) and the settings in the messages
+    (``IMUTWIN_MAX_STREAMS``, ``IMUTWIN_MAX_STREAMS_PER_CLIENT``)."""
 
-    def __init__(self, limit: int, what: str, gauge: Gauge | None = None) -> None:
+    def __init__(self, limit: int, what: str, gauge: Gauge | None = None,
+                 per_holder: int | None = None) -> None:
         self.limit = limit
+        self.per_holder = limit if per_holder is None else min(per_holder, limit)
         self.what = what
         self.gauge = gauge
         self._lock = threading.Lock()
         self._held = 0
+        self._by_holder: dict[str, int] = {}
 
     @property
     def held(self) -> int:
         with self._lock:
             return self._held
 
-    def acquire(self) -> None:
+    def held_by(self, holder: str) -> int:
+        with self._lock:
+            return self._by_holder.get(holder, 0)
+
+    def acquire(self, holder: str) -> None:
+        setting = f"IMUTWIN_MAX_{self.what.upper()}"
         with self._lock:
             if self._held >= self.limit:
                 raise ProblemError(429, f"too-many-{self.what}",
-                                   f"{self._held} {self.what} are open; this server allows {self.limit}",
+                                   f"{self._held} {self.what} are open; this server allows {self.limit} "
+                                   f"({setting})", headers={"Retry-After": "1"})
+            mine = self._by_holder.get(holder, 0)
+            if mine >= self.per_holder:
+                raise ProblemError(429, f"too-many-{self.what}",
+                                   f"this client ({holder}) has {mine} {self.what} open; this server "
+                                   f"allows {self.per_holder} per client ({setting}_PER_CLIENT), "
+                                   f"{self.limit} in all",
                                    headers={"Retry-After": "1"})
             self._held += 1
+            self._by_holder[holder] = mine + 1
         if self.gauge is not None:
             self.gauge.add(1)
 
-    def release(self) -> None:
+    def release(self, holder: str) -> None:
         with self._lock:
-            if self._held == 0:
-                raise RuntimeError(f"release without acquire ({self.what})")
+            mine = self._by_holder.get(holder, 0)
+            if mine == 0:
+                raise RuntimeError(f"release without acquire ({self.what}, {holder})")
             self._held -= 1
+            if mine == 1:
+                del self._by_holder[holder]  # no entry per client that ever connected
+            else:
+                self._by_holder[holder] = mine - 1
         if self.gauge is not None:
             self.gauge.add(-1)
 
     @contextmanager
-    def slot(self) -> Iterator[None]:
-        self.acquire()
+    def slot(self, holder: str) -> Iterator[None]:
+        self.acquire(holder)
+        try:
+            yield
+        finally:
+            self.release(holder)
+
+
+class BatchGate:
+    """At most ``limit`` batch generations at once. One more waits up to ``wait_s`` for a
+    slot (first come, first served), then is a 503 ``overloaded`` problem with Retry-After.
+
+    Used from the event loop only (acquire in the route, release when the response ends)."""
+
+    def __init__(self, limit: int, wait_s: float, gauge: Gauge | None = None) -> None:
+        self.limit = limit
+        self.wait_s = wait_s
+        self.gauge = gauge
+        self._held = 0
+        self._waiters: deque[anyio.Event] = deque()
+
+    @property
+    def held(self) -> int:
+        return self._held
+
+    async def acquire(self) -> None:
+        if self._held < self.limit and not self._waiters:
+            self._take()
+            return
+        ready = anyio.Event()
+        self._waiters.append(ready)
+        try:
+            with anyio.move_on_after(self.wait_s):
+                await ready.wait()
+        except BaseException:  # cancelled while waiting: pass on a slot handed over meanwhile
+            if ready.is_set():
+                self.release()
+            else:
+                self._waiters.remove(ready)
+            raise
+        if ready.is_set():
+            return  # release() handed its slot over
+        self._waiters.remove(ready)
+        raise ProblemError(503, "overloaded",
+                           f"{self._held} batch generations are running (this server runs at most "
+                           f"{self.limit} at once) and none finished within {self.wait_s:g} s; retry later",
+                           headers={"Retry-After": str(max(1, math.ceil(self.wait_s)))})
+
+    def _take(self) -> None:
+        self._held += 1
+        if self.gauge is not None:
+            self.gauge.add(1)
+
+    def release(self) -> None:
+        if self._held == 0:
+            raise RuntimeError("release without acquire (batches)")
+        if self._waiters:
+            self._waiters.popleft().set()  # the slot goes to the longest waiter, still held
+            return
+        self._held -= 1
+        if self.gauge is not None:
+            self.gauge.add(-1)
+
+    @asynccontextmanager
+    async def slot(self) -> AsyncIterator[None]:
+        await self.acquire()
         try:
             yield
         finally:

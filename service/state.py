@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from starlette.requests import HTTPConnection
 
-from service.limits import SlotLimiter
+from service.limits import BatchGate, SlotLimiter
 from service.metrics import Metrics
 from service.settings import Settings
 
@@ -18,10 +18,14 @@ class ServiceState:
     ready: bool = False
     streams: SlotLimiter = field(init=False)
     devices: SlotLimiter = field(init=False)
+    batches: BatchGate = field(init=False)
 
     def __post_init__(self) -> None:
-        self.streams = SlotLimiter(self.settings.max_streams, "streams", self.metrics.active_streams)
-        self.devices = SlotLimiter(self.settings.max_devices, "devices")
+        s = self.settings
+        self.streams = SlotLimiter(s.max_streams, "streams", self.metrics.active_streams,
+                                   per_holder=s.streams_per_client)
+        self.devices = SlotLimiter(s.max_devices, "devices", per_holder=s.devices_per_client)
+        self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:

@@ -1,4 +1,4 @@
-"""Compiled kernels of the simulation's fast path (numba; docs/adr/0003-compiled-kernels.md).
+"""Compiled kernels of the simulation's fast path (numba; docs/adr/0004-compiled-kernels.md).
 
 Each kernel is one pass over a block, in the order and with the arithmetic of the numpy
 reference it stands for, so the two agree to rounding (tests/test_kernels.py: 1e-12

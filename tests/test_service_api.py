@@ -297,7 +297,7 @@ def test_metrics_count_by_route_template_and_status():
         c.get("/v1/presets/mpu6050")
         c.get("/v1/presets/nope")
         c.get("/no/such/route")
-        c.post("/v1/simulations", content=b"{")
+        c.post("/v1/simulations", content=b"{", headers={"Content-Type": "application/json"})
         text = c.get("/metrics").text
     assert 'imutwin_http_requests_total{route="/v1/presets/{name}",method="GET",status="200"} 1' in text
     assert 'imutwin_http_requests_total{route="/v1/presets/{name}",method="GET",status="404"} 1' in text
@@ -350,7 +350,7 @@ def test_body_over_the_message_limit_is_413():
 
         def chunks():  # no Content-Length: counted while reading
             yield json.dumps(doc).encode()
-        r = c.post("/v1/simulations", content=chunks())
+        r = c.post("/v1/simulations", content=chunks(), headers={"Content-Type": "application/json"})
         assert r.status_code == 413
 
 
@@ -360,11 +360,11 @@ def test_too_many_streams_is_429_with_retry_after():
 
     from service.state import ServiceState, get_state
 
-    app = create_app(Settings(max_streams=2))
+    app = create_app(Settings(max_streams=2, max_streams_per_client=2))
 
     @app.get("/probe")
     def probe(state: ServiceState = Depends(get_state)) -> dict[str, int]:  # noqa: B008
-        state.streams.acquire()
+        state.streams.acquire("probe")
         return {"held": state.streams.held}
 
     with TestClient(app) as c:
@@ -375,8 +375,8 @@ def test_too_many_streams_is_429_with_retry_after():
         assert r.status_code == 429 and r.headers["retry-after"] == "1"
         assert r.json()["type"] == "urn:imutwin:problem:too-many-streams"
         state = app.state.imutwin
-        state.streams.release()
-        state.streams.release()
+        state.streams.release("probe")
+        state.streams.release("probe")
         assert "imutwin_active_streams 0" in c.get("/metrics").text
 
 

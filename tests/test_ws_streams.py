@@ -30,11 +30,12 @@ from service.app import create_app
 from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
 from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary
-from service.ws.server import uvicorn_ws_options
+from service.ws.server import server_class, uvicorn_options
 from sim_core.simulation import run
 
 STARTUP_S = 15.0
 RECV_S = 10.0
+HEALTH_S = 5.0  # an answering server replies in milliseconds; 5 s absorbs a busy machine's stalls
 
 
 @dataclass
@@ -42,6 +43,18 @@ class LiveServer:
     host: str
     port: int
     app: FastAPI
+    thread: threading.Thread
+    server: Any = None  # the uvicorn server (ImutwinServer)
+    loop: Any = None  # its event loop
+
+    def healthy(self) -> bool:
+        """The server thread runs and answers /healthz within HEALTH_S."""
+        if not self.thread.is_alive():
+            return False
+        try:
+            return httpx.get(f"{self.http}/healthz", timeout=HEALTH_S).status_code == 200
+        except httpx.TransportError:
+            return False
 
     def ws(self, path: str) -> str:
         return f"ws://{self.host}:{self.port}{path}"
@@ -64,6 +77,19 @@ class LiveServer:
             time.sleep(0.02)
 
 
+def scheduling_noise_s(n: int = 100) -> float:
+    """This machine's scheduling noise now: the 90th percentile of how late a 1 ms sleep
+    wakes in this thread (0.1 ms on a quiet machine, tens of ms on a loaded one), over
+    ``n`` sleeps (about 0.15 s). Timing bounds add a multiple of it, so they stay tight on a
+    quiet machine and do not fail on a busy one for a hiccup rather than a defect."""
+    late = []
+    for _ in range(n):
+        t = time.perf_counter()
+        time.sleep(0.001)
+        late.append(time.perf_counter() - t - 0.001)
+    return float(np.quantile(late, 0.9))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -71,14 +97,15 @@ def _free_port() -> int:
 
 
 @contextmanager
-def live_server(settings: Settings) -> Iterator[LiveServer]:
-    """uvicorn serving create_app(settings) in a daemon thread, with the service's WebSocket
-    options (deflate on request only, max message size from the settings)."""
+def live_server(settings: Settings, stop_s: float = 15.0) -> Iterator[LiveServer]:
+    """uvicorn serving create_app(settings) in a daemon thread, as ``imutwin serve`` runs it
+    (the service's uvicorn options and server class: WebSocket sessions end with 1001 when it
+    stops)."""
     app = create_app(settings)
     port = _free_port()
-    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on",
-                            **uvicorn_ws_options(settings))
-    server = uvicorn.Server(config)
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, lifespan="on",
+                            **uvicorn_options(settings))
+    server = server_class()(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()
     deadline = time.monotonic() + STARTUP_S
@@ -86,22 +113,70 @@ def live_server(settings: Settings) -> Iterator[LiveServer]:
         if not thread.is_alive() or time.monotonic() > deadline:
             pytest.fail("uvicorn did not start")
         time.sleep(0.02)
+    live = LiveServer("127.0.0.1", port, app, thread, server, server_loop(server))
     try:
-        yield LiveServer("127.0.0.1", port, app)
+        yield live
     finally:
         server.should_exit = True
-        thread.join(timeout=15)
+        thread.join(timeout=stop_s)
         assert not thread.is_alive(), "uvicorn did not stop"
 
 
-SETTINGS = Settings(max_streams=3, max_message_bytes=64 * 1024, max_stream_duration_s=600.0,
-                    log_level="warning")
+def server_loop(server: Any) -> Any:
+    """The event loop a started uvicorn server runs on (from its listening sockets)."""
+    return server.servers[0].get_loop()
+
+
+class SharedServer:
+    """One live server for a module's tests, checked after each test: a test that leaves it
+    not answering fails in its own teardown, and the next test gets a new server (a wedged
+    shared server once failed 16 tests after the one that wedged it)."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._stack: ExitStack | None = None
+        self._live: LiveServer | None = None
+
+    def _get(self) -> LiveServer:
+        if self._live is None:
+            self._stack = ExitStack()
+            self._live = self._stack.enter_context(live_server(self.settings))
+        return self._live
+
+    def _discard(self) -> None:
+        stack, self._stack, self._live = self._stack, None, None
+        if stack is not None:
+            try:
+                stack.close()
+            except AssertionError:  # a wedged server's thread (daemon) is left behind
+                pass
+
+    def per_test(self) -> Iterator[LiveServer]:
+        live = self._get()
+        yield live
+        if not live.healthy():
+            self._discard()
+            pytest.fail(f"the live server stopped answering during this test (/healthz in {HEALTH_S} s); "
+                        "the next test gets a new one")
+
+    def close(self) -> None:
+        self._discard()
+
+
+SETTINGS = Settings(max_streams=3, max_streams_per_client=3, max_message_bytes=64 * 1024,
+                    max_stream_duration_s=600.0, log_level="warning")
 
 
 @pytest.fixture(scope="module")
-def srv() -> Iterator[LiveServer]:
-    with live_server(SETTINGS) as s:
-        yield s
+def shared() -> Iterator[SharedServer]:
+    sh = SharedServer(SETTINGS)
+    yield sh
+    sh.close()
+
+
+@pytest.fixture
+def srv(shared: SharedServer) -> Iterator[LiveServer]:
+    yield from shared.per_test()
 
 
 def open_ws(srv: LiveServer, path: str = "/v1/streams", **kw: Any) -> ClientConnection:
@@ -279,18 +354,20 @@ def test_realtime_pacing_follows_the_stream_clock(srv):
     with open_ws(srv) as ws:
         st = start(ws, doc, format="binary", samples_per_frame=20, speed=2.0)
         r = read_stream(ws, st)
+    noise = scheduling_noise_s()  # measured now: the bounds below widen with it on a busy machine
     assert st["frame_interval_s"] == pytest.approx(0.01) and st["pace"] == "realtime"
     assert len(r.frames) == 150
     lateness = np.array([f["t"] - r.t_start - (f["first_sample"] + f["n"]) / 2000.0 for f in r.frames])
     # never early (the client's t0 is the start message's arrival, after the server's t0)
-    assert lateness.min() > -0.005, lateness.min()
-    assert np.median(lateness) < 0.02, np.median(lateness)
-    # no drift: the second half is not later than the first, beyond noise
+    assert lateness.min() > -0.005 - noise, (lateness.min(), noise)
+    assert np.median(lateness) < 0.02 + 2 * noise, (np.median(lateness), noise)
+    # no drift: the second half is not later than the first, beyond noise (sleeps that
+    # accumulated would add their overshoot, 0.1-1 ms, per frame: 8-75 ms over 75 frames)
     first, second = np.median(lateness[:75]), np.median(lateness[75:])
-    assert second - first < 0.01, (first, second)
+    assert second - first < 0.01 + 2 * noise, (first, second, noise)
     total = r.frames[-1]["t"] - r.t_start
-    assert 1.5 <= total + 0.005 and total < 1.5 + 0.25, total
-    assert r.end is not None and r.end["lateness_s"]["p50"] < 0.02
+    assert 1.5 <= total + 0.005 + noise and total < 1.5 + 0.25 + 4 * noise, (total, noise)
+    assert r.end is not None and r.end["lateness_s"]["p50"] < 0.02 + 2 * noise, (r.end, noise)
     assert not [o for o in r.others if o["type"] == "gap"]
 
 
@@ -417,12 +494,50 @@ def test_a_vanishing_client_frees_its_stream_at_once(srv):
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # RST, no FIN
         sock.close()
         t = time.monotonic()
-        assert srv.wait_gauge("imutwin_active_streams", 0, within_s=2.0) == 0
-        assert time.monotonic() - t < 2.0
+        within_s = 2.0 + 20 * scheduling_noise_s()  # "at once": well under the 15 s stall timeout
+        assert srv.wait_gauge("imutwin_active_streams", 0, within_s=within_s) == 0
+        assert time.monotonic() - t < within_s
     deadline = time.monotonic() + 2.0
     while srv.app.state.stream_engine.active and time.monotonic() < deadline:
         time.sleep(0.02)
     assert srv.app.state.stream_engine.active == 0
+
+
+@pytest.mark.parametrize(("seq", "elapsed_s", "expected"), [
+    (10, 1.0, 19),  # 1 s at 1000 samples/s in frames of 50: frame 19 ends at 1.0 s, the one due now
+    (10, 0.1, 11),  # the frame due now is behind seq: still skip past seq itself
+    (10, 100.0, 99),  # past the stream's end: the last frame (99 of 100), never beyond
+    (99, 100.0, 99),  # at the last frame: nothing to skip (the wedge looped here for ever)
+])
+def test_skip_target(seq, elapsed_s, expected):
+    from service.ws.engine import skip_target
+
+    assert skip_target(seq, elapsed_s, 1000.0, 50, 100) == expected
+
+
+def _source(duration_s: float) -> Any:
+    from service.batch import convert
+    from service.convert import start_simulation
+    from service.ws.engine import FrameSource
+    from service.ws.frames import wire_columns
+
+    conv = convert(parse_scenario(json.dumps({"version": 1, "duration_s": duration_s, "seed": 3})))
+    return FrameSource(start_simulation(conv), wire_columns(conv.output, "binary", "float64"), "binary", 50,
+                       lambda n: None)
+
+
+def test_produce_stops_at_its_deadline_and_resumes_where_it_stopped():
+    """A long skip (a stream far behind) is done a block at a time past the deadline, over
+    several calls, and ends in the same frames as one call without a deadline."""
+    whole = _source(12.0).produce(5, skip_until=1900)  # 96 000 samples at 8 kHz: 1920 frames, 3 blocks
+    src = _source(12.0)
+    calls, got = 0, []
+    while len(got) < 5:
+        got += src.produce(5 - len(got), skip_until=1900, deadline=0.0)  # always past its deadline
+        calls += 1
+    assert calls > 2  # several blocks to generate: one per call past the deadline
+    assert [f[0] for f in got] == [f[0] for f in whole] == [1900, 1901, 1902, 1903, 1904]
+    assert [f[3] for f in got] == [f[3] for f in whole]  # the same bytes
 
 
 # ------------------------------------------------------------------ refusals and limits
@@ -488,6 +603,27 @@ def test_unknown_control_message_closes_1008(srv):
         ws.send(json.dumps({"type": "rewind"}))
         problem, code, reason = _error_close(ws)
     assert code == 1008 and "rewind" in reason and problem["status"] == 422
+
+
+def test_drain_ends_open_streams_with_1001_and_refuses_new_ones_with_503():
+    """The app's drain() (what ImutwinServer calls on SIGTERM, before uvicorn's own
+    shutdown), called here on the server's loop: a running stream gets ``end`` (reason
+    shutdown) and close 1001, a handshake after it a 503 problem."""
+    import asyncio
+
+    with live_server(SETTINGS) as s, open_ws(s) as ws:
+        start(ws, {**SMALL, "duration_s": 60.0}, samples_per_frame=100)
+        drain = s.server.lifespan.state["imutwin.drain"]
+        done = asyncio.run_coroutine_threadsafe(drain(5.0), s.loop)
+        got, code, reason = closed(ws)
+        done.result(timeout=RECV_S)
+        assert code == 1001 and reason == "the server is shutting down"
+        end = [m for m in got if isinstance(m, dict) and m.get("type") == "end"]
+        assert end and end[-1]["reason"] == "shutdown", got[-3:]
+        with pytest.raises(InvalidStatus) as info, open_ws(s):
+            pass
+        assert info.value.response.status_code == 503
+        assert json.loads(info.value.response.body)["type"].endswith(":not-ready")
 
 
 def test_the_stream_limit_refuses_with_a_reason(srv):

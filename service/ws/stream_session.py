@@ -24,7 +24,7 @@ from starlette.websockets import WebSocket
 from service.batch import convert
 from service.convert import start_simulation
 from service.metrics import Metrics
-from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
+from service.problems import FieldError, ProblemError, ScenarioError, escape_pointer_token, scenario_problem
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from service.settings import Settings
 from service.ws.common import (
@@ -32,8 +32,11 @@ from service.ws.common import (
     NORMAL,
     STALL_TIMEOUT_S,
     CloseRequest,
+    GoingAway,
     Gone,
     Sender,
+    ShutdownMessage,
+    close_with,
     first_message,
     parse_object,
     receive,
@@ -149,10 +152,18 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
         kind = doc.get("type")
         extra = sorted(set(doc) - {"type", "id"})
         if extra or kind not in ("pause", "resume", "stop", "ping"):
-            what = f"unknown member {extra[0]!r}" if extra else f"unknown control message type {kind!r}"
-            raise CloseRequest.from_problem(ProblemError(
-                422, "invalid-message", f"/{extra[0] if extra else 'type'}: {what}; control messages are "
-                                        "pause, resume, stop and ping (with an optional id)"))
+            # the type first: which members are known depends on it
+            bad_type = kind not in ("pause", "resume", "stop", "ping")
+            if not bad_type:
+                what = f"unknown member {extra[0]!r}"
+            elif kind == "start":
+                what = "the stream has started already"
+            else:
+                what = f"unknown control message type {kind!r}"
+            pointer = "/type" if bad_type else f"/{escape_pointer_token(extra[0])}"
+            detail = f"{what}; control messages are pause, resume, stop and ping (with an optional id)"
+            raise CloseRequest.from_problem(ProblemError(422, "invalid-message", f"{pointer}: {detail}",
+                                                         [FieldError(detail=detail, pointer=pointer)]))
         if kind == "pause":
             await stream.pause()
         elif kind == "resume":
@@ -164,13 +175,16 @@ async def _control(websocket: WebSocket, stream: Stream) -> None:
 
 
 async def serve_stream(
-    websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine
+    websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine, going_away: GoingAway
 ) -> None:
     """Everything after ``accept`` (the caller holds the stream slot)."""
-    await run_session(websocket, _serve(websocket, settings, metrics, engine), log, "stream")
+    farewell: ShutdownMessage = {}
+    await run_session(websocket, _serve(websocket, settings, metrics, engine, farewell), log, "stream",
+                      going_away, farewell)
 
 
-async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine) -> None:
+async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, engine: StreamEngine,
+                 farewell: ShutdownMessage) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
     plan, source = await engine.admit(partial(prepare, scenario, options, settings, metrics))
@@ -180,6 +194,7 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
     try:
         await engine.start(stream)  # the first block and queue, from the generation thread
         await send(orjson.dumps(start_message(plan)).decode())
+        farewell["end"] = lambda: orjson.dumps(stream.end_message("shutdown")).decode()
         async with anyio.create_task_group() as tg:
             async def run_sender() -> None:
                 try:
@@ -210,5 +225,5 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
     exc = outcome.get("exc")
     if exc is not None:
         raise exc
-    await send(orjson.dumps(stream.end_message(outcome["reason"])).decode())
-    await websocket.close(NORMAL, outcome["reason"])
+    await close_with(websocket, CloseRequest(NORMAL, outcome["reason"]),
+                     orjson.dumps(stream.end_message(outcome["reason"])).decode())
