@@ -2,17 +2,26 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+SERVE_STAMP := $(VENV)/.serve-stamp
 
 .PHONY: serve test lint check bench openapi docs lock clean fuzz
+
+# Serving needs the runtime dependencies only; the tests add the `test` extra (and so satisfy serve).
+$(SERVE_STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e .
+	touch $(SERVE_STAMP)
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q -e '.[test]'
-	touch $(STAMP)
+	touch $(STAMP) $(SERVE_STAMP)
 
-serve: $(STAMP)
-	$(VENV)/bin/imutwin serve
+# PORT=8080 make serve (or IMUTWIN_PORT / IMUTWIN_HOST); every setting: docs/api.md
+serve: $(SERVE_STAMP)
+	$(VENV)/bin/imutwin serve $(if $(PORT),--port $(PORT))
 
 # the fast tests first (a failure shows in about a minute), then the long statistical runs
 # (marker `slow`): both are part of every `make test`, so CI runs them all

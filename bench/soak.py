@@ -333,9 +333,12 @@ GARBAGE: list[tuple[str, str, bytes]] = [
 
 
 async def bad_garbage(url: str, tally: Tally, http: httpx.AsyncClient, i: int) -> None:
+    """A careless client's bad requests, 20 a second (a flood at the socket's pace is a rate
+    limiter's job, left to the proxy in front of it: docs/api.md, 'Limits and security')."""
     path, ctype, body = GARBAGE[i % len(GARBAGE)]
     r = await http.post(f"{url}{path}", content=body, headers={"Content-Type": ctype})
     tally.see("garbage", str(r.status_code))
+    await asyncio.sleep(0.05)
 
 
 # ------------------------------------------------------------------------------ the phases
@@ -374,7 +377,8 @@ def p99(xs: list[float]) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="length of each phase")
-    ap.add_argument("--settle", type=float, default=10.0, help="idle time before the end figures")
+    # anyio's idle worker threads exit after 10 s; the batches' idle memory trim runs at once
+    ap.add_argument("--settle", type=float, default=15.0, help="idle time before the end figures")
     ap.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = ap.parse_args(argv)
     print(machine_jitter())

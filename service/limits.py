@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
 
 import anyio
@@ -155,10 +155,12 @@ class BatchGate:
 
     Used from the event loop only (acquire in the route, release when the response ends)."""
 
-    def __init__(self, limit: int, wait_s: float, gauge: Gauge | None = None) -> None:
+    def __init__(self, limit: int, wait_s: float, gauge: Gauge | None = None,
+                 on_idle: Callable[[], None] | None = None) -> None:
         self.limit = limit
         self.wait_s = wait_s
         self.gauge = gauge
+        self.on_idle = on_idle  # called when the last running batch ends (service/memory.py)
         self._held = 0
         self._waiters: deque[anyio.Event] = deque()
 
@@ -203,6 +205,8 @@ class BatchGate:
         self._held -= 1
         if self.gauge is not None:
             self.gauge.add(-1)
+        if self._held == 0 and self.on_idle is not None:
+            self.on_idle()
 
     @asynccontextmanager
     async def slot(self) -> AsyncIterator[None]:

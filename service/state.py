@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from starlette.requests import HTTPConnection
 
 from service.limits import BatchGate, SlotLimiter
+from service.memory import IdleTrimmer
 from service.metrics import Metrics
 from service.settings import Settings
 
@@ -19,13 +20,16 @@ class ServiceState:
     streams: SlotLimiter = field(init=False)
     devices: SlotLimiter = field(init=False)
     batches: BatchGate = field(init=False)
+    trimmer: IdleTrimmer = field(init=False)
 
     def __post_init__(self) -> None:
         s = self.settings
         self.streams = SlotLimiter(s.max_streams, "streams", self.metrics.active_streams,
                                    per_holder=s.streams_per_client)
         self.devices = SlotLimiter(s.max_devices, "devices", per_holder=s.devices_per_client)
-        self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches)
+        self.trimmer = IdleTrimmer()
+        self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches,
+                                 on_idle=self.trimmer.idle)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:

@@ -1,0 +1,62 @@
+"""service.memory: freed pages go back to the kernel when the batches go idle."""
+
+from __future__ import annotations
+
+import re
+
+import anyio
+import pytest
+
+from service.limits import BatchGate
+from service.memory import IdleTrimmer, trim_heap
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        return int(re.search(r"VmRSS:\s+(\d+)", f.read()).group(1)) / 1024  # type: ignore[union-attr]
+
+
+def test_trim_heap_returns_freed_pages_to_the_kernel():
+    # 3000 x 64 KiB (under glibc's mmap threshold, so on the heap), each followed by a small
+    # object that stays alive: freeing the big ones leaves holes the heap cannot shrink past,
+    # the pattern of a batch's chunks among long-lived objects. RSS keeps them until trimmed.
+    big, keep = [], []
+    for _ in range(3000):
+        big.append(bytearray(64 * 1024))
+        keep.append(bytearray(64))
+    del big
+    held = rss_mb()
+    assert trim_heap(), "not glibc: malloc_trim is missing"
+    after = rss_mb()
+    # ~190 MB were freed; at least half of it must leave the process (measured: all but ~1 MB)
+    assert held - after > 90, (held, after)
+    assert len(keep) == 3000
+
+
+def test_idle_trimmer_runs_at_most_once_per_interval():
+    now = [100.0]
+    calls = []
+    t = IdleTrimmer(trim=lambda: calls.append(now[0]), min_interval_s=10.0, clock=lambda: now[0])
+    t.idle()
+    now[0] += 3.0
+    t.idle()  # too soon
+    now[0] += 7.0
+    t.idle()
+    assert calls == [100.0, 110.0] and t.runs == 2
+
+
+@pytest.mark.parametrize("slots", [1, 2])
+def test_the_gate_calls_on_idle_when_its_last_batch_ends(slots):
+    idle = []
+
+    async def main() -> None:
+        gate = BatchGate(slots, 0.1, on_idle=lambda: idle.append(gate.held))
+        for _ in range(slots):
+            await gate.acquire()
+        for _ in range(slots - 1):
+            gate.release()
+        assert idle == []  # batches still running
+        gate.release()
+
+    anyio.run(main)
+    assert idle == [0]
