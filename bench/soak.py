@@ -370,6 +370,16 @@ async def phase(srv: Server, seconds: float, hostile: bool, tally: Tally, peak: 
         await asyncio.gather(watch(), *tasks)
 
 
+def settle(srv: Server, seconds: float) -> Sample:
+    """Idle for ``seconds``, then one validate request, then the figures. anyio keeps idle
+    worker threads and prunes those idle for 10 s only when the next one is taken, so without
+    a request the pool of the busiest moment stays (pooled, not leaked)."""
+    time.sleep(seconds)
+    httpx.post(f"{srv.url}/v1/scenarios/validate", json=GOOD_BATCH, timeout=30)
+    time.sleep(0.5)
+    return srv.sample()
+
+
 def p99(xs: list[float]) -> float:
     return float(np.percentile(xs, 99)) if xs else float("nan")
 
@@ -388,11 +398,9 @@ def main(argv: list[str] | None = None) -> int:
         clean, hostile = Tally(), Tally()
         peak: list[Sample] = [start]
         asyncio.run(phase(srv, args.seconds, False, clean, peak))
-        time.sleep(args.settle)
-        before = srv.sample()
+        before = settle(srv, args.settle)
         asyncio.run(phase(srv, args.seconds, True, hostile, peak))
-        time.sleep(args.settle)
-        end = srv.sample()
+        end = settle(srv, args.settle)
         five = srv.five_xx()
     finally:
         exit_s = srv.close()
