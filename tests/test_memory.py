@@ -2,35 +2,53 @@
 
 from __future__ import annotations
 
-import re
+import subprocess
+import sys
+from pathlib import Path
 
 import anyio
 import pytest
 
 from service.limits import BatchGate
-from service.memory import IdleTrimmer, trim_heap
+from service.memory import IdleTrimmer
 
+# Run in a fresh interpreter: in a long test session the heap already has free holes that the
+# allocations below would reuse, so what a trim returns depends on the tests that ran before.
+_PROBE = """
+import re, sys
+from service.memory import trim_heap
 
-def rss_mb() -> float:
+def rss_mb():
     with open("/proc/self/status") as f:
-        return int(re.search(r"VmRSS:\s+(\d+)", f.read()).group(1)) / 1024  # type: ignore[union-attr]
+        return int(re.search(r"VmRSS:\\s+(\\d+)", f.read()).group(1)) / 1024
+
+# 3000 x 64 KiB (under glibc's mmap threshold, so on the heap), each followed by a small object
+# that stays alive: freeing the big ones leaves holes the heap cannot shrink past (the pattern
+# of a batch's chunks among long-lived objects). RSS keeps them until trimmed.
+big, keep = [], []
+for _ in range(3000):
+    big.append(bytearray(64 * 1024))
+    keep.append(bytearray(64))
+del big
+held = rss_mb()
+ok = trim_heap() if sys.argv[1] == "trim" else True
+print(ok, held, rss_mb(), len(keep))
+"""
+
+
+def _probe(mode: str) -> tuple[bool, float, float]:
+    out = subprocess.run([sys.executable, "-c", _PROBE, mode], capture_output=True, text=True, timeout=120,
+                         check=True, cwd=Path(__file__).resolve().parents[1]).stdout.split()
+    return out[0] == "True", float(out[1]), float(out[2])
 
 
 def test_trim_heap_returns_freed_pages_to_the_kernel():
-    # 3000 x 64 KiB (under glibc's mmap threshold, so on the heap), each followed by a small
-    # object that stays alive: freeing the big ones leaves holes the heap cannot shrink past,
-    # the pattern of a batch's chunks among long-lived objects. RSS keeps them until trimmed.
-    big, keep = [], []
-    for _ in range(3000):
-        big.append(bytearray(64 * 1024))
-        keep.append(bytearray(64))
-    del big
-    held = rss_mb()
-    assert trim_heap(), "not glibc: malloc_trim is missing"
-    after = rss_mb()
+    ok, held, after = _probe("trim")
+    assert ok, "not glibc: malloc_trim is missing"
     # ~190 MB were freed; at least half of it must leave the process (measured: all but ~1 MB)
     assert held - after > 90, (held, after)
-    assert len(keep) == 3000
+    _, held, after = _probe("none")  # the control: without the trim the freed pages stay
+    assert held - after < 20, (held, after)
 
 
 def test_idle_trimmer_runs_at_most_once_per_interval():
