@@ -17,7 +17,7 @@ Conversions for gyros: rad/sqrt(s) * (180/pi) * 60 = deg/sqrt(h).
 
 ``N`` here is the *Allan* coefficient (the ADEV at tau = 1 s of the -1/2 line). White noise
 of one-sided datasheet density ``N_d`` has ``N = N_d / sqrt(2)``, and white noise drawn at
-``fs_hz`` with standard deviation ``sigma`` has ``N = sigma / sqrt(fs_hz)``; see MODEL.md s. 4.
+``fs_hz`` with standard deviation ``sigma`` has ``N = sigma / sqrt(fs_hz)``; see docs/conventions.md, "Noise".
 
 Quantisation caveat: rounding the *rate* samples to an LSB is white rate noise (slope -1/2;
 it adds ``LSB^2 / (12 fs_hz)`` to ``N^2``). The slope -1 "quantisation noise" ``Q`` of

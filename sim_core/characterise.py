@@ -14,7 +14,8 @@ Pieces (all SI inside; the report converts to the edge units of :mod:`sim_core.e
   says what the record shows; the second gives the parameters that reproduce the curve in
   the simulator.
 - The chip chain: the simulator's white noise enters *before* the DLPF at the internal rate
-  and leaves through decimation and the ADC (MODEL.md s. 4, 6). :func:`chain_white_noise`
+  and leaves through decimation and the ADC (docs/conventions.md, "Noise"; docs/chip.md,
+  "The chain"). :func:`chain_white_noise`
   computes, for MPU-6050 settings, how a pre-filter density ``d`` maps to the Allan white
   coefficient of the output (``N_out^2 = gain^2 d^2 + LSB^2 / (12 fs_out)``), so a measured
   ``N_out`` inverts to the density the simulator needs (:func:`density_for_output_white`).
@@ -22,10 +23,10 @@ Pieces (all SI inside; the report converts to the edge units of :mod:`sim_core.e
 - :func:`detect_static_poses` and :func:`fit_accel_calibration`: the static segments of a
   multi-position recording and the accelerometer bias, scale factor and (when the poses
   support it) misalignment from ``|f| = g`` in every pose, in Kholopov's parametrisation
-  (MODEL.md s. 3) so the numbers drop straight into the simulator.
+  (docs/conventions.md, "Error model") so the numbers drop straight into the simulator.
 - :func:`fit_temperature_slope`: bias against die temperature, when the recording has it.
 
-Conventions (MODEL.md s. 4): ``white`` / ARW / VRW are *Allan* coefficients (ADEV of the
+Conventions (docs/conventions.md, "Noise"): ``white`` / ARW / VRW are *Allan* coefficients (ADEV of the
 -1/2 line at tau = 1 s); ``density`` is the datasheet's one-sided density; for white noise
 sampled without a filter ``white = density / sqrt(2)``. Bias instability ``B`` has the
 Allan floor ``0.664 B``; note that some sources (e.g. the packaged dataset's README) quote
@@ -666,7 +667,7 @@ def distinct_orientations(poses: tuple[StaticPose, ...], *, min_angle_deg: float
 class AccelCalibration:
     """Accelerometer bias, scale and misalignment from ``|f| = g`` in static poses.
 
-    The model is the simulator's (Kholopov, MODEL.md s. 3): reading
+    The model is the simulator's (Kholopov, docs/conventions.md, "Error model"): reading
     ``a = diag(k) inv(T) f + b`` with ``k = 1 + scale_error`` and
     ``T = [[1, -a_yz, a_zy], [0, 1, -a_zx], [0, 0, 1]]``, so
     ``f = T diag(1/k) (a - b)``, an upper-triangular map: an ellipsoid fit whose rotation

@@ -72,7 +72,7 @@ class Environment:
 
     @property
     def g_n_m_s2(self) -> Array:
-        """Gravity vector in N: ``[0, 0, -g]`` (MODEL.md section 1)."""
+        """Gravity vector in N: ``[0, 0, -g]`` (docs/conventions.md, "Frames")."""
         return np.array([0.0, 0.0, -self.g_m_s2])
 
     @property

@@ -1,4 +1,4 @@
-"""The deterministic error model of the accelerometer and the gyroscope (MODEL.md section 3).
+"""The deterministic error model of the accelerometer and the gyroscope (docs/conventions.md, "Error model").
 
 Kholopov's equations, per axis, in the sensor frame:
 

@@ -1,4 +1,6 @@
-"""Ideal sensor signals: what a perfect gyro and accelerometer measure (MODEL.md section 2)."""
+"""Ideal sensor signals: what a perfect gyro and accelerometer measure.
+
+Conventions: docs/conventions.md, "Ideal signals"."""
 
 from __future__ import annotations
 

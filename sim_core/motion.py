@@ -72,7 +72,7 @@ def euler_rates_to_body_rates(euler_rad: Array, euler_rate_rad_s: Array) -> Arra
     """Body angular rate from Euler angles and their rates (Kholopov's kinematic equations).
 
     ``euler_rad`` and ``euler_rate_rad_s`` are (N, 3) [heading, pitch, roll] and their rates.
-    MODEL.md section 2::
+    docs/conventions.md, "Ideal signals"::
 
         w_x = theta_dot cos(psi) - phi_dot cos(theta) sin(psi)
         w_y = psi_dot + phi_dot sin(theta)

@@ -1,4 +1,4 @@
-"""Sensor noise: synthetic processes and playback of real recordings (MODEL.md section 4).
+"""Sensor noise: synthetic processes and playback of real recordings (docs/conventions.md, "Noise").
 
 Conventions (the ones simulators disagree on, stated once):
 

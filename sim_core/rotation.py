@@ -1,6 +1,6 @@
 """Rotations: Euler-Krylov angles (Z-X-Y), rotation matrices and scalar-first quaternions.
 
-Conventions (MODEL.md section 1):
+Conventions (docs/conventions.md, "Frames"):
 
 * Navigation frame N: X east, Y north, Z up. Body frame B: X right, Y forward, Z up.
 * Euler angles are stacked as ``euler_rad[..., 0] = heading phi`` (about Z),

@@ -1,6 +1,6 @@
 """The simulation: a config and a seed in, fixed-size blocks of samples out.
 
-Pipeline per block (MODEL.md section 6):
+Pipeline per block (docs/chip.md, "The chain"):
 
     motion -> kinematics -> ideal signals (sensor frame) -> error model + synthetic noise at
     the internal rate -> sampler (ideal sampling, or the chip's DLPF, decimation, ADC) with

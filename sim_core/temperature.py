@@ -1,4 +1,4 @@
-"""Die-temperature profiles T(t) in degC (MODEL.md section 5).
+"""Die-temperature profiles T(t) in degC (docs/conventions.md, "Temperature").
 
 Each profile is a frozen config with ``temp_degc(t_s) -> (N,)``. The power-on temperature
 ``T0 = temp_degc(0)`` is the reference of the bias and scale-factor temperature terms.

@@ -190,7 +190,7 @@ def test_confidence_interval_coverage_over_realisations(kind: str) -> None:
 
 
 def test_fit_recovers_white_coefficient_in_datasheet_convention() -> None:
-    # MODEL.md s. 4: datasheet density N_d (one-sided) gives RMS N_d*sqrt(fs/2) at fs and
+    # docs/conventions.md, "Noise": datasheet density N_d (one-sided) gives RMS N_d*sqrt(fs/2) at fs and
     # an Allan coefficient N = N_d / sqrt(2) -- the sqrt(2) users trip over.
     density_rad_s_rthz = math.radians(0.005)  # MPU-6050 gyro, 0.005 deg/s/sqrt(Hz)
     sigma_rad_s = density_rad_s_rthz * math.sqrt(FS_HZ / 2.0)

@@ -1,4 +1,4 @@
-"""The chip's output chain: rates, filter in the loop, ADC, clock error (MPU6050.md)."""
+"""The chip's output chain: rates, filter in the loop, ADC, clock error (datasheet)."""
 
 import math
 
@@ -26,7 +26,7 @@ def _cfg(settings, duration_s=1.0, imu=IDEAL, motion=None, clock_error_ppm=0.0):
 @pytest.mark.parametrize("dlpf_cfg,div,rate", [(0, 0, 8000), (0, 79, 100), (7, 7, 1000),
                                                (1, 0, 1000), (3, 9, 100), (6, 255, 1000 / 256)])
 def test_output_rate_is_gyro_rate_over_one_plus_div(dlpf_cfg, div, rate):
-    # MPU6050.md: Sample rate = gyro output rate / (1 + SMPLRT_DIV); 8 kHz with DLPF 0/7
+    # RM-MPU-6000A-00 (SMPLRT_DIV): Sample rate = gyro output rate / (1 + SMPLRT_DIV); 8 kHz with DLPF 0/7
     s = Mpu6050Settings(dlpf_cfg=dlpf_cfg, smplrt_div=div)
     assert s.output_rate_hz == pytest.approx(rate)
     assert _cfg(s, duration_s=2.0).n_samples == math.floor(2.0 * rate)

@@ -176,7 +176,7 @@ def test_model_avar_terms_follow_ieee952_slopes() -> None:
 
 def test_chain_white_gain_limits() -> None:
     # Decimated by 80 at 8 kHz the filtered noise is white at 100 Hz: gain^2 = ENBW / fs_out
-    # (output variance d^2 ENBW, MODEL.md s. 4); the gyro DLPF at CFG 0 passes 288.9 Hz.
+    # (output variance d^2 ENBW, docs/conventions.md, "Noise"); the gyro DLPF at CFG 0 passes 288.9 Hz.
     sensors: tuple[Sensor, ...] = ("gyro", "accel")
     for sensor in sensors:
         cw = chain_white_noise(REC_SETTINGS, sensor)

@@ -1,4 +1,4 @@
-"""Ideal signals: the paper's equations, the physical sign and the identities of MODEL.md."""
+"""Ideal signals: the paper's equations, the physical sign and the identities of docs/conventions.md."""
 
 import math
 
@@ -74,7 +74,7 @@ def attitudes():
 
 
 def test_paper_gravity_projection_is_rt_g(attitudes):
-    # Kholopov eq. (1) equals r_nb.T @ g_n with g_n = [0, 0, -g] (MODEL.md section 2).
+    # Kholopov eq. (1) equals r_nb.T @ g_n with g_n = [0, 0, -g] (docs/conventions.md, "Ideal signals").
     r = rot.euler_to_matrix(attitudes)
     rt_g = np.einsum("nji,j->ni", r, np.array([0, 0, -G]))
     np.testing.assert_allclose(gravity_projection_b(attitudes, G), rt_g, atol=1e-12)

@@ -80,7 +80,7 @@ def test_other_chip_presets_name_their_chip_and_mark_unverified_figures():
         p = load_preset(name)
         assert chip_spec(p.chip).name == name
         p.imu_model(unit_seed=1)
-    # ICM-42688-P figures are primary ([P]); BMI160 / LSM6DSO ones are [U] in MPU6050.md
+    # ICM-42688-P figures are primary ([P]); BMI160 / LSM6DSO ones are [U] in the figures' sources
     assert load_preset("icm42688p").unverified == ()
     assert "gyro.noise_density_dps_rthz" in load_preset("bmi160").unverified
     assert load_preset("icm42688p").imu_model().gyro_noise.density_rad_s_rthz[0] == pytest.approx(

@@ -1,4 +1,4 @@
-"""Rotation conventions of MODEL.md section 1, checked against their definitions."""
+"""Rotation conventions of docs/conventions.md, "Frames", checked against their definitions."""
 
 import numpy as np
 import pytest

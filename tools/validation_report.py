@@ -386,7 +386,7 @@ gain = sqrt(ENBW / fs_out) = {gain_g:.4f} (gyro, ENBW {enbw_g:.1f} Hz) and {gain
 (accel, ENBW {enbw_a:.1f} Hz). Without decimation the gain
 would be 1/sqrt(2) (the usual density-to-ARW factor). So a datasheet density of 0.005
 deg/s/sqrt(Hz) shows as 0.51 deg/sqrt(h) at this output, not the 0.21 of density / sqrt(2):
-the "0.5-0.8, not 0.3" that MODEL.md asks a faithful model to reproduce. The preset's
+the "0.5-0.8, not 0.3" that a faithful model must reproduce (docs/conventions.md, "Noise"). The preset's
 densities are this inversion of the recorded white terms; flicker and random walk pass the
 unity-DC-gain filter unchanged. `tests/test_characterise.py` checks the gain against the
 simulated chain at SMPLRT_DIV 79 and 3.

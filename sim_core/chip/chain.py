@@ -1,4 +1,4 @@
-"""The chip's output chain as a :class:`~sim_core.simulation.Sampler` (MODEL.md section 6).
+"""The chip's output chain as a :class:`~sim_core.simulation.Sampler` (docs/chip.md, "The chain").
 
     analog signal + noise at the internal rate -> DLPF -> SMPLRT_DIV decimation ->
     (+ recorded noise at the output rate) -> ADC: range, LSB sensitivity, rounding,

@@ -1,6 +1,6 @@
 """The MPU-6050 digital low-pass filter (DLPF_CFG, CONFIG register 0x1A bits 2:0).
 
-MODEL.md section 6: noise and signal enter at the sensor's *internal* rate, pass this filter,
+docs/chip.md, "The chain": noise and signal enter at the sensor's *internal* rate, pass this filter,
 and only then are decimated. The datasheet (register map RM-MPU-6000A-00 rev 4.2, register
 26) gives per DLPF_CFG a -3 dB bandwidth and a delay for each sensor; this module designs a
 filter per (sensor, DLPF_CFG) whose -3 dB bandwidth and low-frequency (DC) group delay both

@@ -73,7 +73,7 @@ Counts = NDArray[np.int16]
 Buffer = bytes | bytearray | memoryview
 
 
-# --- Chip facts: RM-MPU-6000A-00 rev 4.2, PS-MPU-6000A-00 rev 3.4 (shared/MPU6050.md) ---
+# --- Chip facts: RM-MPU-6000A-00 rev 4.2 (register map), PS-MPU-6000A-00 rev 3.4 (docs/chip.md) ---
 
 I2C_ADDRESSES = (0x68, 0x69)  # AD0 low, AD0 high
 REGISTER_FILE_BYTES = 128

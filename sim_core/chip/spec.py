@@ -2,7 +2,7 @@
 
 Nothing else in the chain assumes an MPU-6050: the chain reads the full-scale range and LSB
 sensitivity from a :class:`ChipSpec` by range code, and the register emulation reads the
-byte order and identity from it. Figures from ``shared/MPU6050.md`` ([P] primary document,
+byte order and identity from it. Figures from the datasheets named in ``source`` ([P] primary document,
 [U] unverified recollection: such chips list the fields in ``unverified``).
 """
 
@@ -119,7 +119,7 @@ BMI160 = ChipSpec(
     first_gyro_register=0x0C,
     first_temp_register=0x20,
     unverified=("gyro range order",),
-    source="shared/MPU6050.md other-chips table; Bosch BST-BMI160-DS000 (not checked here) [U]",
+    source="Bosch BST-BMI160-DS000 (not checked here) [U]",
 )
 
 LSM6DSO = ChipSpec(
@@ -141,7 +141,7 @@ LSM6DSO = ChipSpec(
     first_gyro_register=0x22,
     first_temp_register=0x20,
     unverified=("gyro code 4 for FS_125",),
-    source="shared/MPU6050.md other-chips table; ST DS12140 (not checked here) [U]",
+    source="ST DS12140 (not checked here) [U]",
 )
 
 CHIPS: dict[str, ChipSpec] = {c.name: c for c in (MPU6050, ICM42688P, BMI160, LSM6DSO)}
