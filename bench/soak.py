@@ -343,24 +343,49 @@ async def bad_garbage(url: str, tally: Tally, http: httpx.AsyncClient, i: int) -
 
 # ------------------------------------------------------------------------------ the phases
 
-async def phase(srv: Server, seconds: float, hostile: bool, tally: Tally, peak: list[Sample]) -> None:
+BAD_KINDS = ("cut", "stalled", "drop-stream", "unread-stream", "drop-device", "garbage", "half-open")
+
+
+async def bad_clients(url: str, port: int, seconds: float, kinds: tuple[str, ...], tally: Tally) -> None:
+    """The hostile phase's bad clients (run in a process of their own: see :func:`phase`)."""
     end = time.monotonic() + seconds
-    url, port = srv.url, srv.port
     counter = iter(range(10**9))
+    async with httpx.AsyncClient(timeout=60) as http:
+        bad: dict[str, list[Callable[[], Awaitable[None]]]] = {
+            "cut": [lambda: bad_cut_upload(port, tally)],
+            "stalled": [lambda: bad_stalled_download(port, tally)] * 2,
+            "drop-stream": [lambda: bad_stream_drop(url, tally)],
+            "unread-stream": [lambda: bad_stream_never_read(url, tally)],
+            "drop-device": [lambda: bad_device_drop(url, tally)],
+            "garbage": [lambda: bad_garbage(url, tally, http, next(counter))],
+            "half-open": [lambda: bad_half_open(port, tally)] * 20,
+        }
+        await asyncio.gather(*(loop_until(end, fn, tally, kind) for kind in kinds for fn in bad[kind]))
+
+
+def run_bad_clients(url: str, port: int, seconds: float, kinds: list[str]) -> None:
+    """``--bad-clients``: run them and print their tally as one JSON line."""
+    tally = Tally()
+    asyncio.run(bad_clients(url, port, seconds, tuple(kinds), tally))
+    print(json.dumps({"statuses": dict(tally.statuses), "errors": dict(tally.errors)}))
+
+
+async def phase(srv: Server, seconds: float, hostile: bool, tally: Tally, peak: list[Sample],
+                kinds: tuple[str, ...] = BAD_KINDS) -> None:
+    """The good clients for ``seconds``; with ``hostile``, the bad ones beside them in a second
+    process, so that the good clients' figures measure the server, not this script's event
+    loop busy with the bad clients (one process for both measured 4x the lateness)."""
+    end = time.monotonic() + seconds
+    url = srv.url
+    proc = None
+    if hostile:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, __file__, "--bad-clients", url, str(srv.port), str(seconds), *kinds,
+            stdout=asyncio.subprocess.PIPE)
     async with httpx.AsyncClient(timeout=60) as http:
         tasks = [loop_until(end, lambda: good_rest(url, tally, http), tally, "good rest") for _ in range(2)]
         tasks += [loop_until(end, lambda: good_stream(url, tally), tally, "good stream") for _ in range(4)]
         tasks += [loop_until(end, lambda: good_device(url, tally), tally, "good device")]
-        if hostile:
-            tasks += [loop_until(end, lambda: bad_cut_upload(port, tally), tally, "cut upload"),
-                      loop_until(end, lambda: bad_stalled_download(port, tally), tally, "stalled download"),
-                      loop_until(end, lambda: bad_stalled_download(port, tally), tally, "stalled download"),
-                      loop_until(end, lambda: bad_stream_drop(url, tally), tally, "dropped stream"),
-                      loop_until(end, lambda: bad_stream_never_read(url, tally), tally, "unread stream"),
-                      loop_until(end, lambda: bad_device_drop(url, tally), tally, "dropped device"),
-                      loop_until(end, lambda: bad_garbage(url, tally, http, next(counter)), tally, "garbage")]
-            tasks += [loop_until(end, lambda: bad_half_open(port, tally), tally, "half-open")
-                      for _ in range(20)]
 
         async def watch() -> None:
             while time.monotonic() < end:
@@ -368,6 +393,11 @@ async def phase(srv: Server, seconds: float, hostile: bool, tally: Tally, peak: 
                 await asyncio.sleep(0.5)
 
         await asyncio.gather(watch(), *tasks)
+    if proc is not None:
+        out, _ = await asyncio.wait_for(proc.communicate(), timeout=120)
+        theirs = json.loads(out.decode().strip().splitlines()[-1])
+        tally.statuses.update(theirs["statuses"])
+        tally.errors.update(theirs["errors"])
 
 
 def settle(srv: Server, seconds: float) -> Sample:
@@ -390,7 +420,14 @@ def main(argv: list[str] | None = None) -> int:
     # anyio's idle worker threads exit after 10 s; the batches' idle memory trim runs at once
     ap.add_argument("--settle", type=float, default=15.0, help="idle time before the end figures")
     ap.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
+    ap.add_argument("--bad", nargs="+", choices=BAD_KINDS, default=list(BAD_KINDS),
+                    help="which bad clients run in the hostile phase (default: all)")
+    ap.add_argument("--bad-clients", nargs="+", metavar="ARG", help=argparse.SUPPRESS)  # URL PORT S KINDS...
     args = ap.parse_args(argv)
+    if args.bad_clients:
+        url, port, seconds, *kinds = args.bad_clients
+        run_bad_clients(url, int(port), float(seconds), kinds)
+        return 0
     print(machine_jitter())
     srv = Server({})
     try:
@@ -399,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
         peak: list[Sample] = [start]
         asyncio.run(phase(srv, args.seconds, False, clean, peak))
         before = settle(srv, args.settle)
-        asyncio.run(phase(srv, args.seconds, True, hostile, peak))
+        asyncio.run(phase(srv, args.seconds, True, hostile, peak, tuple(args.bad)))
         end = settle(srv, args.settle)
         five = srv.five_xx()
     finally:
