@@ -14,11 +14,8 @@ the code did before (connections open for ever, producers parked until GC or 600
 from __future__ import annotations
 
 import json
-import os
 import re
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -32,7 +29,8 @@ from service.http_guard import HttpLimits, head_bytes_after, problem_response
 from service.limits import BatchGate
 from service.problems import ProblemError
 from service.settings import Settings
-from tests.test_ws_streams import LiveServer, _free_port, live_server
+from tests.served import served
+from tests.test_ws_streams import LiveServer, live_server
 
 SLACK_S = 4.0  # beyond each configured timeout: scheduling noise on a loaded 2-core machine
 BIG_CSV = {"version": 1, "duration_s": 50.0, "seed": 3,  # 400 k rows at 8 kHz, ~50 MB of CSV: far more
@@ -450,23 +448,9 @@ def test_a_batch_past_max_concurrent_batches_waits_then_is_a_503(srv):
 # ---------------------------------------------------------------- the flags of `imutwin serve`
 
 def test_serve_flags_reach_the_protocol_and_the_factory(tmp_path):
-    port = _free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("IMUTWIN_")}
-    log = (tmp_path / "serve.log").open("wb")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--log-level", "warning",
-         "--header-timeout", "1", "--body-timeout", "1", "--max-header-bytes", "4096"],
-        env=env, stdout=log, stderr=subprocess.STDOUT)
-    live = LiveServer("127.0.0.1", port, None, None)  # type: ignore[arg-type]  # a subprocess: no app, no thread
-    try:
-        def ready() -> bool:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                return httpx.get(f"{live.http}/readyz", timeout=1.0).status_code == 200
-            except httpx.TransportError:
-                return False
-
-        wait_for(ready, within_s=30.0, step_s=0.1)
+    flags = ("--header-timeout", "1", "--body-timeout", "1", "--max-header-bytes", "4096")
+    with served(tmp_path, args=flags) as sv:
+        live = LiveServer("127.0.0.1", sv.port, None, None)  # type: ignore[arg-type]  # a subprocess: no app, no thread
         s = raw(live)  # --header-timeout: the protocol
         s.sendall(b"GET /healthz HTTP/1.1\r\n")
         got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
@@ -483,11 +467,3 @@ def test_serve_flags_reach_the_protocol_and_the_factory(tmp_path):
         got, closed = read_until_closed(s, within_s=1.0 + SLACK_S)
         assert closed and status_of(got) == 408
         s.close()
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            proc.kill()
-            proc.wait(timeout=10)
-        log.close()

@@ -7,60 +7,20 @@ core's samples, and the server keeps serving other requests while it streams.
 from __future__ import annotations
 
 import json
-import os
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 
 import httpx
 import pytest
 
+from tests.served import served
 from tests.test_service_api import assert_columns_match, core_batch, decode, expected_columns
-
-STARTUP_S = 30.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    port = _free_port()
-    log_path = tmp_path_factory.mktemp("uvicorn") / "serve.log"
-    env = {**os.environ, "IMUTWIN_PORT": str(port), "IMUTWIN_HOST": "127.0.0.1",
-           "IMUTWIN_LOG_LEVEL": "warning",
-           "IMUTWIN_MAX_SAMPLES_PER_BATCH": "500000"}
-    log = log_path.open("wb")
-    proc = subprocess.Popen([sys.executable, "-c",
-                             "from service.cli import main; raise SystemExit(main(['serve']))"],
-                            env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + STARTUP_S
-        while True:
-            try:
-                if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                out = log_path.read_text(errors="replace")
-                pytest.fail(f"imutwin serve did not become ready in {STARTUP_S} s:\n{out}")
-            time.sleep(0.1)
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            proc.kill()
-            proc.wait(timeout=10)
-        log.close()
+    with served(tmp_path_factory.mktemp("uvicorn"), env={"IMUTWIN_MAX_SAMPLES_PER_BATCH": "500000"}) as sv:
+        yield sv.http
 
 
 SCENARIO = {"version": 1, "duration_s": 25.0, "seed": 21,
