@@ -49,6 +49,7 @@ from typing import Any
 
 import httpx
 import numpy as np
+from bench_streams import machine_jitter  # the same floor figure as the stream bench (this folder)
 
 from service.ws.frames import HEADER  # the binary frame header (docs/websocket.md)
 
@@ -71,18 +72,6 @@ SERVER_ENV = {  # every client here is 127.0.0.1: the per-client share must not 
 
 
 # ------------------------------------------------------------------------------ the server
-
-def machine_jitter(seconds: float = 3.0) -> str:
-    over = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        t = time.monotonic()
-        time.sleep(0.001)
-        over.append(time.monotonic() - t - 0.001)
-    o = np.asarray(over) * 1e3
-    return (f"machine floor: a 1 ms sleep overshoots p50 {np.percentile(o, 50):.2f} ms, "
-            f"p99 {np.percentile(o, 99):.1f} ms, max {o.max():.0f} ms")
-
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -428,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
         url, port, seconds, *kinds = args.bad_clients
         run_bad_clients(url, int(port), float(seconds), kinds)
         return 0
-    print(machine_jitter())
+    print("machine floor:", machine_jitter(3.0))
     srv = Server({})
     try:
         start = srv.sample()
@@ -471,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"threads back: {'met' if threads_ok else 'NOT met'} ({before.threads} -> {end.threads}); "
           f"fds back: {'met' if fds_ok else 'NOT met'} ({before.fds} -> {end.fds})")
     print(f"5xx in /metrics: {five_total:g} {'met' if not five_total else 'NOT met: ' + str(five)}")
-    print(machine_jitter())
+    print("machine floor:", machine_jitter(3.0))
     ok &= rss_ok and threads_ok and fds_ok and not five_total
     return 1 if (args.strict and not ok) else 0
 
