@@ -28,7 +28,10 @@ WORKDIR /app
 # Build context is filtered by .dockerignore: the package sources and their data only.
 # Dependencies first, every file checked against requirements.lock's hashes (make lock; the
 # tests fail when it and pyproject.toml disagree), the build backend included; then the package
-# itself with nothing more fetched.
+# itself with nothing more fetched. The lock holds the `campaign` extra too (Dask distributed,
+# pyarrow: deploy/compose.yaml and deploy/k8s/ run Dask schedulers and workers from this image,
+# docs/scaling.md); `--no-index` makes the package step fail, rather than fetch unchecked files,
+# if the lock lacks anything `.[campaign]` needs.
 COPY requirements.lock ./
 RUN pip install --require-hashes -r requirements.lock
 COPY pyproject.toml README.md ./
@@ -38,12 +41,18 @@ COPY service ./service
 # writable by the service user, so the cache lives here, compiled at build time (a request
 # would otherwise pay ~10 s of compilation) and writable (another CPU recompiles into it).
 ENV NUMBA_CACHE_DIR=/var/cache/imutwin-numba
-RUN pip install --no-deps --no-build-isolation . \
-    && useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin imutwin \
+# Campaign datasets (IMUTWIN_CAMPAIGN_DIR) go to a folder the service user owns; compose and
+# Kubernetes mount a shared volume there (a fresh Docker volume takes this folder's owner).
+ENV IMUTWIN_CAMPAIGN_DIR=/var/lib/imutwin/campaigns
+RUN pip install --no-index --no-build-isolation ".[campaign]" \
+    && groupadd --system --gid 10001 imutwin \
+    && useradd --system --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin imutwin \
     && python -c "from sim_core import kernels; kernels.warm()" \
-    && chown -R imutwin "$NUMBA_CACHE_DIR"
+    && chown -R imutwin "$NUMBA_CACHE_DIR" \
+    && mkdir -p "$IMUTWIN_CAMPAIGN_DIR" && chown imutwin:imutwin "$IMUTWIN_CAMPAIGN_DIR"
 
-USER imutwin
+# numeric, so Kubernetes' runAsNonRoot can check it (a name cannot be checked without /etc/passwd)
+USER 10001:10001
 
 # In a container the service listens on every interface (the default, 127.0.0.1, is for
 # a developer's machine).

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.test_service_deploy import _dockerfile
-from tools.check_lock import check, parse_lock
+from tools.check_lock import LOCKED_EXTRAS, check, parse_lock
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = (ROOT / "pyproject.toml").read_text()
@@ -80,6 +80,39 @@ def test_a_transitive_entry_is_not_a_direct_one():
     assert not [p for p in check(PYPROJECT, LOCK) if "starlette" in p]
 
 
+# A minimal project with a `campaign` extra, and a lock pinning exactly that extra's one dependency
+# (the committed pyproject may not define the extra yet: slice C adds it). orjson: any name will do.
+_HASHED = "orjson==3.10.0 \\\n    --hash=sha256:" + "0" * 64 + "\n    # via imutwin (pyproject.toml)\n"
+
+
+def _project(campaign: str | None) -> str:
+    extras = f'campaign = ["{campaign}"]\n' if campaign else ""
+    return ('[project]\nname = "imutwin"\ndependencies = []\n[project.optional-dependencies]\n'
+            f'{extras}test = ["pytest>=8"]\n')
+
+
+def test_the_campaign_extra_must_be_in_the_lock():
+    """The image installs `.[campaign]` (the Dask workers of deploy/), so the lock pins that extra
+    too; other extras (test) stay out of it."""
+    assert LOCKED_EXTRAS == ("campaign",)
+    assert check(_project("orjson>=3.10"), _HASHED) == []
+    problems = check(_project("orjson>=3.10"), "")
+    assert problems == ["orjson>=3.10 ([project.optional-dependencies].campaign) is not in "
+                        "requirements.lock: run make lock"]
+    outside = check(_project("orjson>3.10.0"), _HASHED)
+    assert len(outside) == 1 and "outside orjson>3.10.0 ([project.optional-dependencies].campaign)" in outside[0]
+    # dropped from the extra but left in the lock
+    dropped = check(_project(None), _HASHED)
+    assert len(dropped) == 1 and "no longer declares it" in dropped[0]
+
+
+def test_make_lock_compiles_the_extras_the_check_expects():
+    makefile = (ROOT / "Makefile").read_text()
+    m = re.search(r"^LOCK_EXTRAS := (.*)$", makefile, re.M)
+    assert m is not None and tuple(m[1].split()) == LOCKED_EXTRAS
+    assert "$(foreach x,$(LOCK_EXTRAS),--extra $(x))" in makefile
+
+
 @pytest.mark.parametrize(("edit", "message"), [
     (lambda lock: re.sub(r"^(orjson)==", r"\1>=", lock, flags=re.M), "not pinned with =="),
     (lambda lock: re.sub(r"^(wheel==\S+) \\\n(\s+--hash=\S+( \\)?\n)+", r"\1\n", lock, flags=re.M),
@@ -109,12 +142,14 @@ def test_dockerfile_pins_the_base_by_digest_and_installs_by_hash():
     lock_copy = next(i for i, (w, r) in enumerate(ins) if w == "COPY" and "requirements.lock" in r)
     lock_install = next(i for i, (w, r) in enumerate(ins)
                         if w == "RUN" and re.search(r"pip install --require-hashes -r requirements\.lock", r))
-    package_install = next(i for i, (w, r) in enumerate(ins) if w == "RUN" and "pip install --no-deps" in r)
+    package_install = next(i for i, (w, r) in enumerate(ins) if w == "RUN" and "pip install --no-index" in r)
     assert lock_copy < lock_install < package_install
-    # the package step fetches nothing: no dependencies, no isolated build environment
+    # the package step fetches nothing (no index, no isolated build environment), so everything the
+    # package and its `campaign` extra need (the Dask workers run this image) came from the lock
     assert "--no-build-isolation" in ins[package_install][1]
+    assert '".[campaign]"' in ins[package_install][1]
     unchecked = [r for r in runs if "pip install" in r
-                 and "--require-hashes" not in r and "--no-deps" not in r]
+                 and "--require-hashes" not in r and "--no-index" not in r]
     assert not unchecked
     assert any("requirements.lock" in c for c in copies)
     assert "!requirements.lock" in (ROOT / ".dockerignore").read_text().split()

@@ -3,11 +3,13 @@
 
     python tools/check_lock.py [--pyproject pyproject.toml] [--lock requirements.lock]
 
-The lock (``make lock``) pins the service's runtime dependencies, everything they need, and
-the build backend, each as ``name==version`` with ``--hash`` entries, for the Docker image's
-``pip install --require-hashes``. Checked here:
+The lock (``make lock``) pins the service's runtime dependencies, those of the extras the image
+installs (``LOCKED_EXTRAS``: ``campaign``, for the Dask workers of deploy/), everything they
+need, and the build backend, each as ``name==version`` with ``--hash`` entries, for the Docker
+image's ``pip install --require-hashes``. Checked here:
 
-* every runtime dependency (``[project].dependencies``) and build requirement
+* every runtime dependency (``[project].dependencies``), dependency of a locked extra
+  (``[project.optional-dependencies].campaign``) and build requirement
   (``[build-system].requires``) is in the lock, at a version its specifier allows;
 * every entry the lock lists as direct (annotated ``via imutwin (pyproject.toml)``, or with no
   ``via`` at all: the build requirements) is still one of those; a dependency dropped from
@@ -34,6 +36,9 @@ from packaging.utils import canonicalize_name
 from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
+# the extras the Docker image installs (its `pip install ".[campaign]"`), so the lock must pin them;
+# the Makefile's `lock` target compiles the same list (--extra)
+LOCKED_EXTRAS = ("campaign",)
 PROJECT_VIA = re.compile(r"\bimutwin \(pyproject\.toml\)")
 _ENTRY = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9._-]*)(\[[^\]]*\])?\s*(?P<op>===|==|>=|<=|~=|!=|>|<)?"
                     r"\s*(?P<version>[^\s;\\]*)")
@@ -90,10 +95,15 @@ def parse_lock(text: str) -> list[LockEntry]:
 
 
 def declared(pyproject: dict) -> list[tuple[str, Requirement]]:
-    """``(where, requirement)`` for the runtime dependencies and the build requirements."""
-    runtime = pyproject.get("project", {}).get("dependencies", [])
+    """``(where, requirement)`` for the runtime dependencies, those of ``LOCKED_EXTRAS`` (an extra
+    pyproject does not define yet adds nothing) and the build requirements."""
+    project = pyproject.get("project", {})
+    runtime = project.get("dependencies", [])
+    extras = project.get("optional-dependencies", {})
     build = pyproject.get("build-system", {}).get("requires", [])
     return ([("[project].dependencies", Requirement(r)) for r in runtime]
+            + [(f"[project.optional-dependencies].{x}", Requirement(r))
+               for x in LOCKED_EXTRAS for r in extras.get(x, [])]
             + [("[build-system].requires", Requirement(r)) for r in build])
 
 
