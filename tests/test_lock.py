@@ -100,7 +100,8 @@ def test_the_campaign_extra_must_be_in_the_lock():
     assert problems == ["orjson>=3.10 ([project.optional-dependencies].campaign) is not in "
                         "requirements.lock: run make lock"]
     outside = check(_project("orjson>3.10.0"), _HASHED)
-    assert len(outside) == 1 and "outside orjson>3.10.0 ([project.optional-dependencies].campaign)" in outside[0]
+    assert len(outside) == 1
+    assert "outside orjson>3.10.0 ([project.optional-dependencies].campaign)" in outside[0]
     # dropped from the extra but left in the lock
     dropped = check(_project(None), _HASHED)
     assert len(dropped) == 1 and "no longer declares it" in dropped[0]
