@@ -7,8 +7,12 @@ No Docker daemon or cluster here: the files are read as data."""
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import json
 import re
+import shutil
+import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -184,6 +188,33 @@ def test_the_kustomization_lists_every_manifest_and_generates_the_keys_secret():
     for d in _deployments():
         for c in _containers(d["spec"]["template"]["spec"]):
             assert c["image"] == IMUTWIN_IMAGE, f"{d['metadata']['name']}/{c['name']}: {c['image']}"
+
+
+@pytest.mark.skipif(shutil.which("kubectl") is None, reason="needs kubectl (its built-in kustomize)")
+def test_kustomize_renders_objects_that_validate_and_refuses_without_a_keys_file(tmp_path):
+    """What `kubectl apply -k` would send: the generated Secret and the rewritten names and images
+    validate too; without keys.txt nothing renders (no deployment without keys)."""
+    shutil.copytree(K8S, tmp_path / "k8s")
+
+    def render() -> subprocess.CompletedProcess[str]:
+        return subprocess.run(["kubectl", "kustomize", str(tmp_path / "k8s")], capture_output=True,
+                              text=True, timeout=120)
+
+    refused = render()
+    assert refused.returncode != 0 and "keys.txt" in refused.stderr
+    digest = hashlib.sha256(b"a-test-key-of-at-least-16-chars").hexdigest()
+    (tmp_path / "k8s" / "keys.txt").write_text(f"rig-3:{digest}\n")
+    rendered = render()
+    assert rendered.returncode == 0, rendered.stderr
+    objects = [d for d in yaml.safe_load_all(rendered.stdout) if d]
+    assert len(objects) == len(_kustomization()["resources"]) + 1  # + the generated Secret
+    for doc in objects:
+        kubernetes_validate.validate(doc, K8S_VERSIONS[-1], strict=True)
+    (secret,) = [o for o in objects if o["kind"] == "Secret"]
+    assert digest in base64.b64decode(secret["data"]["keys.txt"]).decode()
+    (deployment,) = [o for o in objects if o["kind"] == "Deployment" and o["metadata"]["name"] == "imutwin"]
+    volumes = deployment["spec"]["template"]["spec"]["volumes"]
+    assert secret["metadata"]["name"] in [v["secret"]["secretName"] for v in volumes if "secret" in v]
 
 
 def _compose_validator() -> jsonschema.Draft7Validator:
