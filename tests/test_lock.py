@@ -105,6 +105,9 @@ def test_the_campaign_extra_must_be_in_the_lock():
     # dropped from the extra but left in the lock
     dropped = check(_project(None), _HASHED)
     assert len(dropped) == 1 and "no longer declares it" in dropped[0]
+    # an annotation naming the extra is a direct entry too
+    named = _HASHED.replace("via imutwin (pyproject.toml)", "via imutwin[campaign] (pyproject.toml)")
+    assert named != _HASHED and len(check(_project(None), named)) == 1
 
 
 def test_make_lock_compiles_the_extras_the_check_expects():

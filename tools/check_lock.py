@@ -39,7 +39,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # the extras the Docker image installs (its `pip install ".[campaign]"`), so the lock must pin them;
 # the Makefile's `lock` target compiles the same list (--extra)
 LOCKED_EXTRAS = ("campaign",)
-PROJECT_VIA = re.compile(r"\bimutwin \(pyproject\.toml\)")
+# "via imutwin (pyproject.toml)", or with the extra that asked for it: "imutwin[campaign] (pyproject.toml)"
+PROJECT_VIA = re.compile(r"\bimutwin(\[[^\]]*\])? \(pyproject\.toml\)")
 _ENTRY = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9._-]*)(\[[^\]]*\])?\s*(?P<op>===|==|>=|<=|~=|!=|>|<)?"
                     r"\s*(?P<version>[^\s;\\]*)")
 _HASH = re.compile(r"--hash=sha256:[0-9a-f]{64}")
