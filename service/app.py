@@ -7,6 +7,7 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from http import HTTPStatus
+from pathlib import Path
 from typing import Any
 
 import anyio
@@ -121,8 +122,10 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     return schema
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """The imutwin service. ``settings`` default: read from the environment now."""
+def create_app(settings: Settings | None = None, *, run_dir: Path | None = None) -> FastAPI:
+    """The imutwin service. ``settings`` default: read from the environment now. ``run_dir``:
+    set by the supervisor of several worker processes (service/workers.py), where they share
+    the stream and device slots; None for one process."""
     if settings is None:
         settings = Settings()
         for name in unknown_env_settings():
@@ -130,7 +133,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                         ", ".join("IMUTWIN_" + k.upper() for k in Settings.model_fields))
     log.setLevel(logging.DEBUG if settings.log_level == "trace" else settings.log_level.upper())
     keys = ApiKeys.from_settings(settings)  # reads IMUTWIN_API_KEYS_FILE now: a bad file fails startup
-    state = ServiceState(settings=settings)
+    state = ServiceState(settings=settings, run_dir=run_dir)
 
     going_away = GoingAway()
 

@@ -1,6 +1,6 @@
 """``imutwin``: serve the API, simulate offline, list presets, print the OpenAPI document.
 
-    imutwin serve [--host H] [--port P] [--log-level L] [--header-timeout S] [--body-timeout S]
+    imutwin serve [--host H] [--port P] [--workers N] [--log-level L] [--header-timeout S] [--body-timeout S]
                   [--keep-alive-timeout S] [--write-timeout S] [--max-connections N]
                   [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S] [--shutdown-grace-s S]
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
@@ -32,7 +32,7 @@ from service.problems import ProblemError
 # `imutwin serve` flag (argparse dest) -> the setting it sets; exported to the environment so that
 # the factory (uvicorn runs service.app:create_app) reads the same values as the protocol.
 _ENV_FLAGS = {name: "IMUTWIN_" + name.upper() for name in (
-    "host", "port", "log_level",
+    "host", "port", "log_level", "workers",
     "header_timeout_s", "body_timeout_s", "keep_alive_timeout_s", "write_timeout_s",
     "max_connections", "max_header_bytes", "max_concurrent_batches", "batch_queue_s",
     "shutdown_grace_s")}
@@ -76,6 +76,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(warning, file=sys.stderr)
     for attr, value in flags.items():  # the factory (uvicorn --factory) reads the environment
         os.environ[_ENV_FLAGS[attr]] = str(value)
+    if settings.workers > 1:  # a supervisor and its workers (service/workers.py); each builds the app
+        from service.workers import serve_workers
+
+        return serve_workers(settings)
     import gc
 
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
@@ -262,18 +266,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", help="bind address (IMUTWIN_HOST, default 127.0.0.1)")
     s.add_argument("--port", type=int, help="port (IMUTWIN_PORT, default 8000)")
     s.add_argument("--log-level", dest="log_level", help="IMUTWIN_LOG_LEVEL (default info)")
+    s.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes on the one port (IMUTWIN_WORKERS, default 1: one process); "
+                        "stream and device limits are the service's, connection and batch limits "
+                        "each worker's")
     s.add_argument("--shutdown-grace-s", dest="shutdown_grace_s", type=float,
                    help="after SIGTERM, seconds running requests may take to finish "
                         "(IMUTWIN_SHUTDOWN_GRACE_S, default 10)")
-    lim = s.add_argument_group("limits (docs/api.md, 'Limits and security'; per process)")
+    lim = s.add_argument_group("limits (docs/api.md, 'Limits and security')")
     for flag, kind, what in (
             ("header-timeout", float, "seconds for a request head (default 10)"),
             ("body-timeout", float, "seconds for a request body after its head (default 60)"),
             ("keep-alive-timeout", float, "seconds an idle kept-alive connection stays open (default 5)"),
             ("write-timeout", float, "seconds a client may read nothing of a response (default 60)"),
-            ("max-connections", int, "open connections; a request past them is a 503 (default 1000)"),
+            ("max-connections", int, "open connections per worker; a request past them: 503 (default 1000)"),
             ("max-header-bytes", int, "largest request head; more is a 431 (default 16384)"),
-            ("max-concurrent-batches", int, "batch generations at once (default 8)"),
+            ("max-concurrent-batches", int, "batch generations at once per worker (default 8)"),
             ("batch-queue", float, "seconds a batch waits for a slot before its 503 (default 2)")):
         dest = flag.replace("-", "_") + ("_s" if kind is float else "")
         lim.add_argument(f"--{flag}", dest=dest, type=kind, metavar="S" if kind is float else "N",

@@ -1,14 +1,26 @@
 """Limits the settings impose: request body size and read time, concurrent batch generations,
 concurrent streams (and devices). The connection-level ones (request head, write timeout,
-connections) are in service/http_guard.py."""
+connections) are in service/http_guard.py.
+
+With several worker processes (``imutwin serve --workers N``) the stream and device slots are
+the service's (:class:`SlotLimiter` shares them through a file); batch generations
+(:class:`BatchGate`) and connections are each worker's own: they bound one process's CPU,
+memory and descriptors (docs/api.md, "Limits and security")."""
 
 from __future__ import annotations
 
+import errno
+import fcntl
+import hashlib
 import math
+import os
+import tempfile
 import threading
+import weakref
 from collections import deque
 from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
+from pathlib import Path
 
 import anyio
 from starlette.requests import Request
@@ -83,60 +95,122 @@ async def read_body(request: Request, max_bytes: int, *, timeout_s: float,
     return body
 
 
+# Where a holder's own slots live in a slot file: past every total slot (limit <= 10,000), one run of
+# ``per_holder`` bytes per holder, at a 40-bit hash of its name (two of a thousand concurrent holders
+# share a run with odds about 5e-7; the largest offset, ~1.1e16, is far inside a 64-bit off_t).
+HOLDER_BASE = 1 << 20
+HOLDER_HASH_BYTES = 5
+
+
+def holder_offset(holder: str, per_holder: int) -> int:
+    """The first byte of ``holder``'s run of ``per_holder`` bytes in a slot file."""
+    h = int.from_bytes(hashlib.blake2b(holder.encode("utf-8", "surrogatepass"),
+                                       digest_size=HOLDER_HASH_BYTES).digest(), "big")
+    return HOLDER_BASE + h * per_holder
+
+
 class SlotLimiter:
     """At most ``limit`` holders at once, and at most ``per_holder`` of them for any one
     holder (a client: service.auth.client_id); one more is a 429 problem (not a queue).
     ``what`` names the slots (``streams``, ``devices``) and the settings in the messages
-    (``IMUTWIN_MAX_STREAMS``, ``IMUTWIN_MAX_STREAMS_PER_CLIENT``)."""
+    (``IMUTWIN_MAX_STREAMS``, ``IMUTWIN_MAX_STREAMS_PER_CLIENT``).
+
+    A slot is a byte of a slot file, held with a POSIX record lock (``fcntl``): slot ``i``
+    of the total is byte ``i``, a holder's own slots are a run of ``per_holder`` bytes at
+    :func:`holder_offset`. Every process that opens the same file (``lock_path``: the worker
+    processes of ``imutwin serve --workers N``, in the supervisor's run directory) counts
+    against the same limits, and the kernel drops a process's locks when it exits, so a
+    worker that dies frees its slots with it. Without ``lock_path`` the file is private to
+    this limiter (one process). POSIX locks belong to the process, so a process never
+    conflicts with itself: the slots this process holds are also kept here (``held``), and
+    are never probed again until released.
+
+    Cost: one ``fcntl`` call per slot probed (~1-3 us): a free slot is usually the first
+    tried (the search starts after the last one taken); a refusal when every slot is held
+    probes all ``limit`` of them."""
 
     def __init__(self, limit: int, what: str, gauge: Gauge | None = None,
-                 per_holder: int | None = None) -> None:
+                 per_holder: int | None = None, lock_path: Path | None = None) -> None:
         self.limit = limit
         self.per_holder = limit if per_holder is None else min(per_holder, limit)
         self.what = what
         self.gauge = gauge
         self._lock = threading.Lock()
-        self._held = 0
-        self._by_holder: dict[str, int] = {}
+        if lock_path is None:
+            fd, name = tempfile.mkstemp(prefix=f"imutwin-{what}-", suffix=".slots")
+            os.unlink(name)  # the open file is all this process needs
+        else:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        self._fd = fd
+        # closing any descriptor of the file would drop every lock this process holds on it:
+        # this one stays open for the limiter's life
+        self._close = weakref.finalize(self, os.close, fd)
+        self._mine: set[int] = set()  # offsets this process holds
+        self._by_holder: dict[str, list[tuple[int, int]]] = {}  # holder -> (total slot, own slot)
+        self._next = os.getpid() % limit  # where the next search starts (workers start apart)
 
     @property
     def held(self) -> int:
+        """Slots this process holds (what its shutdown waits for)."""
         with self._lock:
-            return self._held
+            return sum(len(v) for v in self._by_holder.values())
 
     def held_by(self, holder: str) -> int:
+        """Slots ``holder`` holds in this process."""
         with self._lock:
-            return self._by_holder.get(holder, 0)
+            return len(self._by_holder.get(holder, ()))
+
+    def _claim(self, base: int, n: int, first: int) -> int | None:
+        """Lock a free byte of ``[base, base + n)``, trying ``base + first`` first; its offset."""
+        for k in range(n):
+            off = base + (first + k) % n
+            if off in self._mine:
+                continue
+            try:
+                fcntl.lockf(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, off, os.SEEK_SET)
+            except OSError as exc:  # EAGAIN or EACCES: another process holds it
+                if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                    raise
+                continue
+            self._mine.add(off)
+            return off
+        return None
+
+    def _unclaim(self, off: int) -> None:
+        fcntl.lockf(self._fd, fcntl.LOCK_UN, 1, off, os.SEEK_SET)
+        self._mine.discard(off)
 
     def acquire(self, holder: str) -> None:
         setting = f"IMUTWIN_MAX_{self.what.upper()}"
         with self._lock:
-            if self._held >= self.limit:
+            total = self._claim(0, self.limit, self._next)
+            if total is None:
                 raise ProblemError(429, f"too-many-{self.what}",
-                                   f"{self._held} {self.what} are open; this server allows {self.limit} "
+                                   f"{self.limit} {self.what} are open; this server allows {self.limit} "
                                    f"({setting})", headers={"Retry-After": "1"})
-            mine = self._by_holder.get(holder, 0)
-            if mine >= self.per_holder:
+            own = self._claim(holder_offset(holder, self.per_holder), self.per_holder, 0)
+            if own is None:
+                self._unclaim(total)
                 raise ProblemError(429, f"too-many-{self.what}",
-                                   f"this client ({holder}) has {mine} {self.what} open; this server "
-                                   f"allows {self.per_holder} per client ({setting}_PER_CLIENT), "
+                                   f"this client ({holder}) has {self.per_holder} {self.what} open; this "
+                                   f"server allows {self.per_holder} per client ({setting}_PER_CLIENT), "
                                    f"{self.limit} in all",
                                    headers={"Retry-After": "1"})
-            self._held += 1
-            self._by_holder[holder] = mine + 1
+            self._next = (total + 1) % self.limit
+            self._by_holder.setdefault(holder, []).append((total, own))
         if self.gauge is not None:
             self.gauge.add(1)
 
     def release(self, holder: str) -> None:
         with self._lock:
-            mine = self._by_holder.get(holder, 0)
-            if mine == 0:
+            mine = self._by_holder.get(holder)
+            if not mine:
                 raise RuntimeError(f"release without acquire ({self.what}, {holder})")
-            self._held -= 1
-            if mine == 1:
+            total, own = mine.pop()
+            if not mine:
                 del self._by_holder[holder]  # no entry per client that ever connected
-            else:
-                self._by_holder[holder] = mine - 1
+            self._unclaim(own)
+            self._unclaim(total)
         if self.gauge is not None:
             self.gauge.add(-1)
 

@@ -41,6 +41,11 @@ class Settings(BaseSettings):
 
     host: str = Field(default="127.0.0.1", min_length=1, description="address `imutwin serve` binds")
     port: int = Field(default=8000, ge=1, le=65535, description="TCP port `imutwin serve` binds")
+    workers: int = Field(
+        default=1, ge=1, le=256,
+        description="worker processes `imutwin serve` runs on the one port (uvicorn's supervisor; "
+                    "1: one process, no supervisor); stream and device slots are the service's, "
+                    "connections and batch slots each worker's")
     max_samples_per_batch: int = Field(
         default=4_000_000, ge=1, le=1_000_000_000,
         description="largest batch (output samples) POST /v1/simulations accepts; more is a 413")

@@ -90,8 +90,11 @@ def _hard_exit(why: str) -> None:
     os._exit(1)
 
 
-def server_class() -> type[Any]:
-    """:class:`ImutwinServer` (uvicorn is imported when serving, not with this module)."""
+def server_class(supervised: bool = False) -> type[Any]:
+    """:class:`ImutwinServer` (uvicorn is imported when serving, not with this module).
+    ``supervised``: a worker of ``imutwin serve --workers N`` (service/workers.py), which
+    leaves SIGINT to its supervisor: a terminal's Ctrl-C reaches every process of the group,
+    and the supervisor answers it with the SIGTERM that drains each worker once."""
     import uvicorn
 
     class ImutwinServer(uvicorn.Server):
@@ -108,6 +111,8 @@ def server_class() -> type[Any]:
             timer.start()
 
         def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+            if supervised and sig == signal.SIGINT:
+                return
             if self.should_exit:  # a second signal: stop waiting
                 self.force_exit = True
                 self._arm(FORCED_EXIT_S, f"still running {FORCED_EXIT_S:g} s after a second signal")
