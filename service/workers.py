@@ -94,6 +94,7 @@ class WorkerProcess(Process):
     def target(self, sockets: list[socket] | None = None) -> None:  # pragma: no cover - in the worker
         # answer pings from the start: building the app takes a while and is not a hang
         threading.Thread(target=self.always_pong, daemon=True).start()
+        threading.Thread(target=self._watch_supervisor, daemon=True).start()
         try:
             self._server = build_worker_server(self.run_dir)
         except Exception:
@@ -110,13 +111,10 @@ class WorkerProcess(Process):
         self.child_conn.recv()
         self.child_conn.send(self._server is not None and self._server.started)
 
-    def always_pong(self) -> None:  # pragma: no cover - in the worker
-        try:
-            while True:
-                self.pong()
-        except (EOFError, OSError):
-            pass  # the supervisor closed its end: it is stopping us, or it is gone
-        while os.getppid() == self.supervisor_pid:  # stopping us: SIGTERM is on its way
+    def _watch_supervisor(self) -> None:  # pragma: no cover - in the worker
+        """Shut down (as on SIGTERM) once the supervisor is gone. (Its health-check pipe tells
+        nothing: the worker holds both ends, they come with the pickled process object.)"""
+        while os.getppid() == self.supervisor_pid:
             time.sleep(ORPHAN_POLL_S)
         server = self._server
         if server is None or not server.should_exit:
