@@ -206,6 +206,8 @@ class Supervisor(Multiprocess):
         while not self.should_exit.wait(0.5):
             self.handle_signals()
             self.keep_subprocess_alive()
+        for sock in self.sockets:  # no new worker will need it; once the workers close theirs,
+            sock.close()  # a new connection is refused (as with one process) instead of queued
         self.terminate_all()
         self._join_all()
 
