@@ -426,3 +426,11 @@ def stalled_stream(s: Served) -> Iterator[None]:
 
     with stalled(s):
         yield
+
+
+def test_serve_refuses_a_worker_count_out_of_range(capsys):
+    from service.cli import main
+
+    for bad in ("0", "257"):  # at least 1; at most 256 (Settings.workers)
+        assert main(["serve", "--workers", bad]) == 2
+        assert "IMUTWIN_WORKERS" in capsys.readouterr().err
