@@ -40,7 +40,8 @@ RECV_S = 20.0  # generous: a busy 2-core machine stalls a process for seconds at
 RESPAWN_S = 60.0  # a replacement worker imports numpy, scipy and the app: seconds on a busy machine
 # 10 minutes at 10 Hz: streams that hold their slot for the whole test and send little, so a
 # client that reads nothing does not fill its queue (and its close is not held up behind it)
-LONG_10HZ = {"version": 1, "duration_s": 600.0, "seed": 1, "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 99}}}
+LONG_10HZ = {"version": 1, "duration_s": 600.0, "seed": 1,
+             "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 99}}}
 PY = [sys.executable, "-c"]
 
 
