@@ -45,6 +45,7 @@ fuzz: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_core.py
 	$(PY) bench/bench_service.py
+	$(PY) bench/bench_workers.py
 
 openapi: $(STAMP)
 	$(VENV)/bin/imutwin openapi -o openapi/openapi.json
