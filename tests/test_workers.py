@@ -373,11 +373,12 @@ def test_the_stream_limit_is_the_services_and_a_killed_workers_slots_come_back(t
         s.terminate(within_s=20.0)  # the open streams end at once: nothing waits for the grace period
 
 
-def test_sigterm_to_the_supervisor_drains_every_worker(tmp_path):
+def test_sigterm_to_the_supervisor_drains_every_worker_and_a_second_one_is_passed_on(tmp_path):
     """Each worker: a running stream (ends with ``end`` reason shutdown, close 1001), a client
-    whose stream it cannot send to (keeps that worker draining until the grace period) and a
-    kept-alive HTTP connection, on which /readyz turns 503 while the worker drains."""
-    grace_s = 4.0
+    whose stream it cannot send to (keeps that worker draining: the grace period here is 60 s)
+    and a kept-alive HTTP connection, on which /readyz turns 503 while the worker drains. A
+    new connection is refused. The second SIGTERM reaches the workers: no more waiting."""
+    grace_s = 60.0
     with ExitStack() as stack:
         env = {"IMUTWIN_SHUTDOWN_GRACE_S": str(grace_s), "TMPDIR": str(tmp_path)}
         s = stack.enter_context(served(tmp_path, env, args=("--workers", "2")))
@@ -409,12 +410,16 @@ def test_sigterm_to_the_supervisor_drains_every_worker(tmp_path):
         for c in keepalive:  # both workers still draining (their stalled clients): not ready
             r = c.get(f"{s.http}/readyz")
             assert r.status_code == 503 and r.json()["type"] == "urn:imutwin:problem:not-ready"
-        assert time.monotonic() - t0 < grace_s  # all of that before the grace period was over
-        # the stalled sessions are cancelled at the grace period; then the workers, then the supervisor, end
-        assert s.proc.wait(timeout=grace_s + 15.0) == 0, s.log()
-        assert time.monotonic() - t0 < grace_s + 5.0, s.log()  # the graceful path, not the hard exit
+        with pytest.raises(httpx.ConnectError):  # nobody listens any more (the supervisor neither)
+            httpx.get(f"{s.http}/healthz", timeout=RECV_S)
+        assert s.proc.poll() is None  # still waiting for the stalled clients
+        took = s.terminate(within_s=20.0)  # the second SIGTERM
+        assert time.monotonic() - t0 < grace_s / 2, s.log()  # far from the 60 s grace period
+        assert took < 15.0
+        assert s.proc.returncode == 0
         assert "still running" not in s.log() and "Traceback" not in s.log(), s.log()
         assert not run_dir.exists()  # the supervisor removed its run directory
+        assert not [p for p in workers if Path(f"/proc/{p}").exists()]  # and no worker outlived it
 
 
 STALL_S = 3.0  # the stalled stream's ~4.5 MB/s fill the loopback buffers (a few MB) within this
@@ -435,3 +440,12 @@ def test_serve_refuses_a_worker_count_out_of_range(capsys):
     for bad in ("0", "257"):  # at least 1; at most 256 (Settings.workers)
         assert main(["serve", "--workers", bad]) == 2
         assert "IMUTWIN_WORKERS" in capsys.readouterr().err
+
+
+def test_one_worker_is_one_process_without_a_supervisor(tmp_path):
+    with served(tmp_path, {"TMPDIR": str(tmp_path)}) as s:  # IMUTWIN_WORKERS defaults to 1
+        assert workers_of(s, 0) == []  # ready and serving, and no worker process under it
+        lines = metrics_lines(s)
+        assert any(ln.startswith("imutwin_worker_requests ") for ln in lines)  # one series, no pid
+        assert not list(tmp_path.glob("imutwin-run-*"))  # no run directory either
+        s.terminate(within_s=20.0)
