@@ -14,6 +14,8 @@ import fcntl
 import hashlib
 import math
 import os
+import struct
+import sys
 import tempfile
 import threading
 import weakref
@@ -100,6 +102,7 @@ async def read_body(request: Request, max_bytes: int, *, timeout_s: float,
 # share a run with odds about 5e-7; the largest offset, ~1.1e16, is far inside a 64-bit off_t).
 HOLDER_BASE = 1 << 20
 HOLDER_HASH_BYTES = 5
+_FLOCK = "hhqqixxxx"  # Linux struct flock: l_type, l_whence, l_start, l_len, l_pid (32 bytes)
 
 
 def holder_offset(holder: str, per_holder: int) -> int:
@@ -125,12 +128,17 @@ class SlotLimiter:
     conflicts with itself: the slots this process holds are also kept here (``held``), and
     are never probed again until released.
 
-    Cost: one ``fcntl`` call per slot probed (~1-3 us): a free slot is usually the first
-    tried (the search starts after the last one taken); a refusal when every slot is held
-    probes all ``limit`` of them."""
+    Cost: a free slot is usually the first tried (each process's search starts after the
+    last slot it took, so its slots lie in runs); a slot another process holds costs two
+    ``fcntl`` calls (~1-3 us each) and skips that process's whole run of slots. A refusal
+    with every slot held costs two calls per run. ``first``: the slot this process's first
+    search starts at (default: its pid, modulo ``limit``)."""
 
     def __init__(self, limit: int, what: str, gauge: Gauge | None = None,
-                 per_holder: int | None = None, lock_path: Path | None = None) -> None:
+                 per_holder: int | None = None, lock_path: Path | None = None,
+                 first: int | None = None) -> None:
+        if not 1 <= limit < HOLDER_BASE:
+            raise ValueError(f"limit must be 1..{HOLDER_BASE - 1}, got {limit}")
         self.limit = limit
         self.per_holder = limit if per_holder is None else min(per_holder, limit)
         self.what = what
@@ -147,7 +155,8 @@ class SlotLimiter:
         self._close = weakref.finalize(self, os.close, fd)
         self._mine: set[int] = set()  # offsets this process holds
         self._by_holder: dict[str, list[tuple[int, int]]] = {}  # holder -> (total slot, own slot)
-        self._next = os.getpid() % limit  # where the next search starts (workers start apart)
+        # where this process's next search starts: by default its pid, so workers start apart
+        self._next = (os.getpid() if first is None else first) % limit
 
     @property
     def held(self) -> int:
@@ -161,20 +170,37 @@ class SlotLimiter:
             return len(self._by_holder.get(holder, ()))
 
     def _claim(self, base: int, n: int, first: int) -> int | None:
-        """Lock a free byte of ``[base, base + n)``, trying ``base + first`` first; its offset."""
-        for k in range(n):
-            off = base + (first + k) % n
-            if off in self._mine:
-                continue
-            try:
-                fcntl.lockf(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, off, os.SEEK_SET)
-            except OSError as exc:  # EAGAIN or EACCES: another process holds it
-                if exc.errno not in (errno.EAGAIN, errno.EACCES):
-                    raise
-                continue
-            self._mine.add(off)
-            return off
+        """Lock a free byte of ``[base, base + n)``, searching from ``base + first`` round to
+        it; its offset, or None if every byte is held."""
+        for lo, hi in ((first, n), (0, first)):
+            pos = lo
+            while pos < hi:
+                off = base + pos
+                if off in self._mine:
+                    pos += 1
+                    continue
+                try:
+                    fcntl.lockf(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, off, os.SEEK_SET)
+                except OSError as exc:  # EAGAIN or EACCES: another process holds it
+                    if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                        raise
+                    pos = max(pos + 1, self._held_until(off) - base)
+                    continue
+                self._mine.add(off)
+                return off
         return None
+
+    def _held_until(self, off: int) -> int:
+        """Where the other process's lock that holds byte ``off`` ends: the kernel keeps one
+        record for a process's adjacent bytes, so a worker's run of slots is skipped in one
+        call. (Linux's ``struct flock``; elsewhere one byte at a time.)"""
+        if sys.platform != "linux":
+            return off + 1
+        probe = struct.pack(_FLOCK, fcntl.F_WRLCK, os.SEEK_SET, off, 1, 0)
+        kind, _, start, length, _ = struct.unpack(_FLOCK, fcntl.fcntl(self._fd, fcntl.F_GETLK, probe))
+        if kind == fcntl.F_UNLCK or length <= 0:  # released meanwhile, or (never here) to the end
+            return off + 1
+        return int(start + length)
 
     def _unclaim(self, off: int) -> None:
         fcntl.lockf(self._fd, fcntl.LOCK_UN, 1, off, os.SEEK_SET)

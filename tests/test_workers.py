@@ -55,7 +55,8 @@ HOLD_SCRIPT = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     from service.limits import SlotLimiter
-    lim = SlotLimiter(int(sys.argv[2]), "streams", per_holder=int(sys.argv[3]), lock_path=Path(sys.argv[1]))
+    lim = SlotLimiter(int(sys.argv[2]), "streams", per_holder=int(sys.argv[3]), lock_path=Path(sys.argv[1]),
+                      first=0)
     for holder in sys.argv[4:]:
         lim.acquire(holder)
     print("held", flush=True)
@@ -100,6 +101,34 @@ def test_slots_of_one_file_count_for_every_process_and_a_dead_ones_come_back(tmp
     here.release("addr:a")
     here.acquire("addr:c")
     assert here.held == 3
+
+
+def test_a_run_of_slots_another_process_holds_is_skipped_in_one_step(tmp_path, monkeypatch):
+    """Finding the free slot among 1,000 another process holds probes its runs, not its slots
+    (the kernel keeps one lock record per run of adjacent bytes of one process)."""
+    import fcntl
+
+    path = tmp_path / "streams.slots"
+    limit = 1001
+    with holder_process(path, limit, limit, *["addr:a"] * (limit - 1)):
+        # the other process holds slots 0..999 (its search starts at 0); this one starts at 1, so
+        # the free slot (1000) is 999 held slots away
+        here = SlotLimiter(limit, "streams", per_holder=limit, lock_path=path, first=1)
+        calls = [0]
+        lockf, fcntl_ = fcntl.lockf, fcntl.fcntl
+
+        def counted(real: Any) -> Any:
+            def call(*a: Any) -> Any:
+                calls[0] += 1
+                return real(*a)
+            return call
+
+        monkeypatch.setattr(fcntl, "lockf", counted(lockf))  # counted, then done for real
+        monkeypatch.setattr(fcntl, "fcntl", counted(fcntl_))
+        here.acquire("addr:b")  # the one free slot
+        # one run: two calls to skip it, the successful lock, the per-client one (~1,000 one by one)
+        assert calls[0] <= 6, calls[0]
+        assert "1001 streams are open" in _refusal(here, "addr:b")
 
 
 def test_a_process_never_counts_its_own_slot_twice():
