@@ -478,3 +478,38 @@ def test_one_worker_is_one_process_without_a_supervisor(tmp_path):
         assert any(ln.startswith("imutwin_worker_requests ") for ln in lines)  # one series, no pid
         assert not list(tmp_path.glob("imutwin-run-*"))  # no run directory either
         s.terminate(within_s=20.0)
+
+
+def test_workers_whose_supervisor_is_killed_shut_down_by_themselves(tmp_path):
+    """A supervisor killed outright cannot stop its workers: they notice (their parent changes)
+    and shut down as on SIGTERM, instead of holding the port for ever."""
+    with served(tmp_path, {"TMPDIR": str(tmp_path)}, args=("--workers", "2")) as s:
+        workers = ready_workers(s, 2)
+        s.proc.kill()
+        s.proc.wait(timeout=10)
+        deadline = time.monotonic() + RECV_S  # a 0.5 s poll, then the drain of an idle worker
+        while any(Path(f"/proc/{p}").exists() for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [p for p in workers if Path(f"/proc/{p}").exists()], s.log()
+        assert "the supervisor is gone; shutting down" in s.log()
+        with pytest.raises(httpx.ConnectError):
+            httpx.get(f"{s.http}/healthz", timeout=RECV_S)
+
+
+def test_sighup_replaces_every_worker_and_the_service_keeps_answering(tmp_path):
+    with served(tmp_path, {"TMPDIR": str(tmp_path)}, args=("--workers", "2")) as s:
+        old = ready_workers(s, 2)
+        s.proc.send_signal(signal.SIGHUP)
+        deadline = time.monotonic() + 2 * RESPAWN_S
+        while True:  # one at a time: each replacement serves before its predecessor is retired
+            assert httpx.get(f"{s.http}/readyz", timeout=RECV_S).status_code == 200
+            now = workers_of(s, 2)
+            if not set(now) & set(old):
+                break
+            assert time.monotonic() < deadline, s.log()[-3000:]
+            time.sleep(0.2)
+        new = ready_workers(s, 2)
+        per_worker = {int(ln.split('"')[1]) for ln in metrics_lines(s)
+                      if ln.startswith("imutwin_worker_requests{")}
+        assert per_worker <= set(new) and not per_worker & set(old)  # the retired workers' gauges are gone
+        s.terminate(within_s=20.0)
