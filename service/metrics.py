@@ -1,8 +1,9 @@
-"""Prometheus metrics over ``prometheus_client``, one registry per app, exact across workers.
+"""Prometheus metrics over ``prometheus_client``, one set per app, exact across workers.
 
-One process (``imutwin serve``, the tests' apps): every :class:`Metrics` holds its own
-``CollectorRegistry``. Several worker processes (``imutwin serve --workers N``,
-service/workers.py): the supervisor points ``PROMETHEUS_MULTIPROC_DIR`` at a fresh private
+One process (``imutwin serve``, the tests' apps): every :class:`Metrics` renders its own
+metrics (each a ``prometheus_client`` metric in no registry: whatever is an attribute of
+the object is on ``/metrics``, in the order made). Several worker processes (``imutwin
+serve --workers N``, service/workers.py): the supervisor points ``PROMETHEUS_MULTIPROC_DIR`` at a fresh private
 directory before any worker starts, so ``prometheus_client`` keeps every value in a small
 memory-mapped file per process there, and ``/metrics`` (whichever worker answers) renders the
 merge of all of them (``MultiProcessCollector``): counters and histograms summed over every
@@ -48,7 +49,6 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 import prometheus_client
-from prometheus_client import CollectorRegistry
 from prometheus_client.multiprocess import MultiProcessCollector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -92,10 +92,9 @@ class _Metric:
 class Counter(_Metric):
     """A counter, optionally labelled: ``inc(amount, *label_values)``."""
 
-    def __init__(self, name: str, doc: str, labels: Sequence[str] = (),
-                 registry: CollectorRegistry | None = None) -> None:
+    def __init__(self, name: str, doc: str, labels: Sequence[str] = ()) -> None:
         self.name, self.label_names = name, tuple(labels)
-        self._metric = prometheus_client.Counter(name, doc, self.label_names, registry=registry)
+        self._metric = prometheus_client.Counter(name, doc, self.label_names, registry=None)
 
     def _child(self, labels: Sequence[str]) -> Any:
         return self._metric.labels(*labels) if self.label_names else self._metric
@@ -113,10 +112,9 @@ class Counter(_Metric):
 class Gauge(_Metric):
     """A gauge: ``add(delta)``, ``set(value)``; over workers merged by ``mode``."""
 
-    def __init__(self, name: str, doc: str, labels: Sequence[str] = (), mode: GaugeMode = "livesum",
-                 registry: CollectorRegistry | None = None) -> None:
+    def __init__(self, name: str, doc: str, labels: Sequence[str] = (), mode: GaugeMode = "livesum") -> None:
         self.name, self.label_names = name, tuple(labels)
-        self._metric = prometheus_client.Gauge(name, doc, self.label_names, registry=registry,
+        self._metric = prometheus_client.Gauge(name, doc, self.label_names, registry=None,
                                                multiprocess_mode=mode)
 
     def add(self, amount: float) -> None:
@@ -135,11 +133,10 @@ class Histogram(_Metric):
     """A histogram with fixed buckets (``+Inf`` appended): ``observe(x)``, or
     ``add_counts(counts, total)`` for callers that count a block of observations at once."""
 
-    def __init__(self, name: str, doc: str, buckets: Sequence[float],
-                 registry: CollectorRegistry | None = None) -> None:
+    def __init__(self, name: str, doc: str, buckets: Sequence[float]) -> None:
         self.name, self.label_names = name, ()
         self.buckets = tuple(sorted(buckets)) + (float("inf"),)
-        self._metric = prometheus_client.Histogram(name, doc, buckets=self.buckets, registry=registry)
+        self._metric = prometheus_client.Histogram(name, doc, buckets=self.buckets, registry=None)
 
     def observe(self, x: float) -> None:
         self._metric.observe(x)
@@ -153,7 +150,7 @@ class Histogram(_Metric):
 
         prometheus_client has no public call for this; its histogram keeps one value per bucket
         (``_buckets``, not cumulative, what ``observe`` increments) and ``_sum``, both since
-        0.4. tests/test_service_internals.py pins that this equals observing one by one."""
+        0.4. tests/test_workers.py pins that this equals observing one by one."""
         if len(counts) != len(self.buckets):
             raise ValueError(f"{len(counts)} counts for {len(self.buckets)} buckets")
         self._metric._sum.inc(total)
@@ -170,31 +167,28 @@ class Metrics:
         # a process-wide switch of prometheus_client; no series of this service wants it
         prometheus_client.disable_created_metrics()
         self._multiproc = multiprocess_dir()
-        r = self._registry = CollectorRegistry()
         self.requests = Counter("imutwin_http_requests_total", "HTTP requests by route, method, status",
-                                ("route", "method", "status"), registry=r)
+                                ("route", "method", "status"))
         self.client_disconnects = Counter(
             "imutwin_http_client_disconnects_total",
-            "Clients that went away before their response was complete (counted as status 499)", ("phase",),
-            registry=r)
-        self.samples = Counter("imutwin_samples_generated_total", "Output samples generated", registry=r)
-        self.active_batches = Gauge("imutwin_active_batches", "Batch generations running", registry=r)
-        self.active_streams = Gauge("imutwin_active_streams", "Open sample streams", registry=r)
+            "Clients that went away before their response was complete (counted as status 499)", ("phase",))
+        self.samples = Counter("imutwin_samples_generated_total", "Output samples generated")
+        self.active_batches = Gauge("imutwin_active_batches", "Batch generations running")
+        self.active_streams = Gauge("imutwin_active_streams", "Open sample streams")
         self.stream_lateness = Histogram(
             "imutwin_stream_lateness_seconds", "Lateness of stream messages against the simulated clock",
-            (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5), registry=r)
+            (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5))
         self.stream_skipped = Counter(
             "imutwin_stream_samples_skipped_total",
-            "Samples real-time streams skipped for clients that fell behind", registry=r)
-        self.active_devices = Gauge("imutwin_active_devices", "Open register-level device sessions",
-                                    registry=r)
+            "Samples real-time streams skipped for clients that fell behind")
+        self.active_devices = Gauge("imutwin_active_devices", "Open register-level device sessions")
         self.worker_requests = Gauge(
             "imutwin_worker_requests", "HTTP requests this worker process has answered since it started",
-            mode="liveall", registry=r)
+            mode="liveall")
 
     def render(self) -> str:
         if self._multiproc is None:
-            families = list(self._registry.collect())
+            families = [fam for m in self._all() for fam in m._metric.collect()]
         else:  # every worker's files, merged (a fresh collector per scrape, as the library documents)
             families = list(MultiProcessCollector(None, path=self._multiproc).collect())
         mine = {m.name: (i, m) for i, m in enumerate(self._all())}
@@ -204,10 +198,9 @@ class Metrics:
             lines += render_family(fam, known[1].label_names if known else ())
         return "\n".join(lines) + "\n"
 
-    def _all(self) -> tuple[_Metric, ...]:
-        return (self.requests, self.client_disconnects, self.samples, self.active_batches,
-                self.active_streams, self.stream_lateness, self.stream_skipped, self.active_devices,
-                self.worker_requests)
+    def _all(self) -> list[_Metric]:
+        """Every metric of this object, in the order they were made (what /metrics lists)."""
+        return [v for v in vars(self).values() if isinstance(v, _Metric)]
 
 
 # -- the text exposition (0.0.4), written here rather than by prometheus_client.generate_latest so
