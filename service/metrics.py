@@ -3,14 +3,15 @@
 One process (``imutwin serve``, the tests' apps): every :class:`Metrics` renders its own
 metrics (each a ``prometheus_client`` metric in no registry: whatever is an attribute of
 the object is on ``/metrics``, in the order made). Several worker processes (``imutwin
-serve --workers N``, service/workers.py): the supervisor points ``PROMETHEUS_MULTIPROC_DIR`` at a fresh private
-directory before any worker starts, so ``prometheus_client`` keeps every value in a small
-memory-mapped file per process there, and ``/metrics`` (whichever worker answers) renders the
-merge of all of them (``MultiProcessCollector``): counters and histograms summed over every
-worker that ever ran (a worker that died still counts what it did), gauges summed over the
-live ones (``livesum``; the supervisor removes a dead worker's gauges with
-``mark_process_dead``). ``prometheus_client`` chooses between the two when it is imported, from
-that variable: it is the library's own, documented switch.
+serve --workers N``, service/workers.py): the supervisor points
+``PROMETHEUS_MULTIPROC_DIR`` at a fresh private directory before any worker starts, so
+``prometheus_client`` keeps every value in a small memory-mapped file per process there,
+and ``/metrics`` (whichever worker answers) renders the merge of all of them
+(``MultiProcessCollector``): counters and histograms summed over every worker that ever
+ran (a worker that died still counts what it did), gauges summed over the live ones
+(``livesum``; the supervisor removes a dead worker's gauges with ``mark_process_dead``).
+``prometheus_client`` chooses between the two when it is imported, from that variable: it
+is the library's own, documented switch.
 
 The classes here keep the attribute API the rest of the service uses
 (``metrics.<name>.inc(amount, *labels)``, Gauge ``.add/.set/.value``, Histogram
