@@ -21,7 +21,7 @@ import orjson
 from numpy.typing import NDArray
 
 from sim_core.environment import STANDARD_GRAVITY_M_S2
-from sim_core.simulation import SampleBlock
+from sim_core.simulation import SampleBlock, block_column
 
 Format = Literal["json", "csv", "ndjson", "npy"]
 FORMATS: tuple[Format, ...] = ("json", "csv", "ndjson", "npy")
@@ -41,12 +41,19 @@ _JSON_SLICE = 32768  # values per orjson call when a JSON column is encoded
 
 @dataclass(frozen=True)
 class Column:
-    """One output column: its name (unit in it), unit, dtype and how to take it from a block."""
+    """One output column: its name (unit in it), unit, dtype and where it is in a block
+    (:func:`sim_core.simulation.block_column` ``attr``, ``axis``, ``scale``: plain data, so
+    a campaign's Dask tasks can take the same columns without this module)."""
 
     name: str
     unit: str
     dtype: str  # numpy dtype string, little-endian: '<f8' or '<i2'
-    get: Callable[[SampleBlock], NDArray[Any]]
+    attr: str
+    axis: int | None = None
+    scale: float = 1.0
+
+    def get(self, block: SampleBlock) -> NDArray[Any]:
+        return block_column(block, self.attr, self.axis, self.scale)
 
     @property
     def is_int(self) -> bool:
@@ -78,23 +85,9 @@ class OutputSpec:
         return np.dtype([(c.name, c.dtype) for c in self.columns])
 
 
-def _col(name: str, unit: str, get: Callable[[SampleBlock], NDArray[Any]], dtype: str = "<f8") -> Column:
-    return Column(name=name, unit=unit, dtype=dtype, get=get)
-
-
-def _axis(attr: str, i: int, scale: float) -> Callable[[SampleBlock], NDArray[Any]]:
-    if scale == 1.0:
-        return lambda b: getattr(b, attr)[:, i]
-    return lambda b: getattr(b, attr)[:, i] * scale
-
-
-def _counts(attr: str, i: int | None) -> Callable[[SampleBlock], NDArray[Any]]:
-    def get(b: SampleBlock) -> NDArray[Any]:
-        v = getattr(b, attr)
-        if v is None:  # pragma: no cover - the converter refuses counts without a chip
-            raise ValueError(f"this sampler gives no {attr}")
-        return v if i is None else v[:, i]
-    return get
+def _col(name: str, unit: str, attr: str, axis: int | None = None, scale: float = 1.0,
+         dtype: str = "<f8") -> Column:
+    return Column(name=name, unit=unit, dtype=dtype, attr=attr, axis=axis, scale=scale)
 
 
 def output_spec(output: Any, *, chip: bool) -> OutputSpec:
@@ -103,30 +96,30 @@ def output_spec(output: Any, *, chip: bool) -> OutputSpec:
     dps_g = output.units == "dps_g"
     g_unit, g_suffix, g_scale = ("deg/s", "dps", _RAD_TO_DEG) if dps_g else ("rad/s", "rad_s", 1.0)
     a_unit, a_suffix, a_scale = ("g", "g", 1.0 / STANDARD_GRAVITY_M_S2) if dps_g else ("m/s^2", "m_s2", 1.0)
-    cols: list[Column] = [_col("t_s", "s", lambda b: b.t_s)]
+    cols: list[Column] = [_col("t_s", "s", "t_s")]
     xyz = "xyz"
     if "si" in fields:
-        cols += [_col(f"gyro_{a}_{g_suffix}", g_unit, _axis("gyro_rad_s", i, g_scale))
+        cols += [_col(f"gyro_{a}_{g_suffix}", g_unit, "gyro_rad_s", i, g_scale)
                  for i, a in enumerate(xyz)]
-        cols += [_col(f"accel_{a}_{a_suffix}", a_unit, _axis("accel_m_s2", i, a_scale))
+        cols += [_col(f"accel_{a}_{a_suffix}", a_unit, "accel_m_s2", i, a_scale)
                  for i, a in enumerate(xyz)]
     if "temperature" in fields:
-        cols.append(_col("temp_degc", "degC", lambda b: b.temp_degc))
+        cols.append(_col("temp_degc", "degC", "temp_degc"))
     if "truth" in fields:
-        cols.append(_col("t_true_s", "s", lambda b: b.t_true_s))
-        cols += [_col(f"q_{c}", "1", _axis("q_nb", i, 1.0)) for i, c in enumerate("wxyz")]
-        cols += [_col(f"{n}_deg", "deg", _axis("euler_rad", i, _RAD_TO_DEG))
+        cols.append(_col("t_true_s", "s", "t_true_s"))
+        cols += [_col(f"q_{c}", "1", "q_nb", i) for i, c in enumerate("wxyz")]
+        cols += [_col(f"{n}_deg", "deg", "euler_rad", i, _RAD_TO_DEG)
                  for i, n in enumerate(("heading", "pitch", "roll"))]
-        cols += [_col(f"gyro_true_{a}_{g_suffix}", g_unit, _axis("omega_true_rad_s", i, g_scale))
+        cols += [_col(f"gyro_true_{a}_{g_suffix}", g_unit, "omega_true_rad_s", i, g_scale)
                  for i, a in enumerate(xyz)]
-        cols += [_col(f"accel_true_{a}_{a_suffix}", a_unit, _axis("f_true_m_s2", i, a_scale))
+        cols += [_col(f"accel_true_{a}_{a_suffix}", a_unit, "f_true_m_s2", i, a_scale)
                  for i, a in enumerate(xyz)]
     if "counts" in fields and chip:
-        cols += [_col(f"gyro_{a}_counts", "LSB", _counts("gyro_counts", i), "<i2")
+        cols += [_col(f"gyro_{a}_counts", "LSB", "gyro_counts", i, dtype="<i2")
                  for i, a in enumerate(xyz)]
-        cols += [_col(f"accel_{a}_counts", "LSB", _counts("accel_counts", i), "<i2")
+        cols += [_col(f"accel_{a}_counts", "LSB", "accel_counts", i, dtype="<i2")
                  for i, a in enumerate(xyz)]
-        cols.append(_col("temp_counts", "LSB", _counts("temp_counts", None), "<i2"))
+        cols.append(_col("temp_counts", "LSB", "temp_counts", dtype="<i2"))
     return OutputSpec(fields=fields, units=output.units, columns=tuple(cols))
 
 

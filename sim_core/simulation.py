@@ -14,6 +14,7 @@ in this process or another.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
@@ -267,6 +268,35 @@ class Resume:
     accel_state: Any
 
 
+@dataclass(frozen=True, kw_only=True)
+class Checkpoint:
+    """Everything a :class:`Simulation` carries from one generation block to the next, taken
+    at a block boundary: a Simulation of the same config and seed started from it computes
+    the following blocks exactly as the original would (same block index, so the same random
+    keys, times and states; docs/adr/0005-campaigns-on-dask.md). Picklable (numpy arrays,
+    tuples, plain numbers), so it can travel between processes."""
+
+    block_index: int
+    t0_s: float
+    key_base: int
+    motion_state: Any
+    gyro_state: Any
+    accel_state: Any
+    sampler_state: Any
+
+
+def block_column(block: SampleBlock, attr: str, axis: int | None = None, scale: float = 1.0) -> NDArray[Any]:
+    """One column of a block: the array ``attr`` (``gyro_rad_s``, ``temp_counts``...), its
+    component ``axis`` for a triad or quaternion, times ``scale`` (an edge unit, e.g. deg/s).
+
+    ``ValueError`` when the block has no such array (counts from an ideal sampler)."""
+    v = getattr(block, attr)
+    if v is None:
+        raise ValueError(f"this sampler gives no {attr}")
+    col = v if axis is None else v[:, axis]
+    return col if scale == 1.0 else col * scale
+
+
 class NonFiniteOutputError(ValueError):
     """A block came out with NaN or infinite values: some parameter is too large for the
     float64 arithmetic of the model (an overflow), so the run cannot go on. ``quantities``
@@ -302,7 +332,8 @@ class Simulation:
     """
 
     def __init__(self, config: SimulationConfig, *, seed: int, resume: Resume | None = None,
-                 engine: Engine = "compiled", dtype: type[np.floating[Any]] = np.float64) -> None:
+                 engine: Engine = "compiled", dtype: type[np.floating[Any]] = np.float64,
+                 start: Checkpoint | None = None) -> None:
         if engine not in ("compiled", "numpy"):
             raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
         if np.dtype(dtype) not in (np.dtype(np.float64), np.dtype(np.float32)):
@@ -363,6 +394,30 @@ class Simulation:
             self._motion_state = resume.motion_state
             self._gyro_state = resume.gyro_state
             self._accel_state = resume.accel_state
+        if start is not None:
+            if resume is not None:
+                raise ValueError("give resume or start, not both")
+            self._restore(start)
+
+    def checkpoint(self) -> Checkpoint:
+        """The carried state at the next block boundary (a copy: later blocks do not change
+        it). Only between blocks: after ``read(n)`` that left part of a block unread, the
+        state is already past that block, and this raises ``ValueError``."""
+        if self._pending is not None:
+            raise ValueError("checkpoint() needs a block boundary; a partly read block is pending")
+        return copy.deepcopy(Checkpoint(
+            block_index=self._block_index, t0_s=self._t0_s, key_base=self._key_base,
+            motion_state=self._motion_state, gyro_state=self._gyro_state,
+            accel_state=self._accel_state, sampler_state=self._sampler_state))
+
+    def _restore(self, c: Checkpoint) -> None:
+        if not (isinstance(c.block_index, int) and 0 <= c.block_index * self.block_samples <= self.n_samples):
+            raise ValueError(f"start block {c.block_index!r} is not a block of this run "
+                             f"({self.n_samples} samples in blocks of {self.block_samples})")
+        c = copy.deepcopy(c)  # the caller's checkpoint stays as it was (a retried task reuses it)
+        self._block_index, self._t0_s, self._key_base = c.block_index, c.t0_s, c.key_base
+        self._motion_state, self._gyro_state = c.motion_state, c.gyro_state
+        self._accel_state, self._sampler_state = c.accel_state, c.sampler_state
 
     def resume_state(self, at_sample: int, key_base: int) -> Resume:
         """What a simulation with other sampler settings needs to continue this one from
