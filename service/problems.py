@@ -23,6 +23,9 @@ _BASE = "urn:imutwin:problem:"
 PROBLEM_TYPES: dict[str, str] = {
     "malformed-json": "The request body is not valid JSON",
     "invalid-scenario": "The scenario document is invalid",
+    "invalid-campaign": "The campaign spec is invalid",
+    "campaigns-unavailable": "Campaigns need the campaign extra (pip install imutwin[campaign])",
+    "too-many-campaigns": "Too many campaigns are running",
     "invalid-parameter": "A request parameter is invalid",
     "malformed-recording": "The uploaded recording cannot be read",
     "invalid-recording": "The uploaded recording cannot be analysed",

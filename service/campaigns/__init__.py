@@ -1,0 +1,8 @@
+"""Monte Carlo campaigns: a scenario plus a sweep, run on Dask distributed (docs/api.md,
+"Campaigns"; docs/adr/0005-campaigns-on-dask.md).
+
+``plan``: the spec -> units (validated, converted); ``store``: the campaign's files
+(manifest, status, cancel marker) in its output folder; ``runner``: the Dask side
+(submit the pieces, publish units, write the status). Only ``runner`` needs the
+``campaign`` extra (dask, distributed, pyarrow, fsspec); nothing here runs at import.
+"""
