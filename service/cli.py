@@ -7,6 +7,8 @@
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
                     [--plot FILE.png|FILE.svg] [--scenario-out FILE]
+    imutwin campaign run SPEC --out DIR|URL [--scheduler tcp://HOST:8786] [--workers N]
+    imutwin campaign validate SPEC
     imutwin presets [--json]
     imutwin openapi [-o FILE]
 
@@ -254,6 +256,100 @@ def cmd_openapi(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign_extra_missing() -> str | None:
+    from service.campaigns import missing_extra
+
+    missing = missing_extra()
+    if missing:
+        return (f"imutwin: campaigns need the campaign extra ({', '.join(missing)} not installed): "
+                "pip install 'imutwin[campaign]'")
+    return None
+
+
+def _campaign_plan(path: str) -> object:
+    from service.campaigns.plan import parse_campaign
+
+    try:
+        return parse_campaign(_read_scenario(path))
+    except ProblemError as exc:
+        _print_problem(exc, path)
+    except OSError as exc:
+        print(f"imutwin: {exc}", file=sys.stderr)
+    return None
+
+
+def cmd_campaign_validate(args: argparse.Namespace) -> int:
+    from service.campaigns.plan import CampaignPlan
+
+    plan = _campaign_plan(args.spec)
+    if not isinstance(plan, CampaignPlan):
+        return 2
+    print(json.dumps({"units": len(plan.units), "pieces": plan.n_pieces, "samples": plan.n_samples,
+                      "variants": len(plan.variants), "columns": ["sample", *(c.name for c in plan.columns),
+                                                                  *(p.name for p in plan.params), "unit"]},
+                     indent=2))
+    return 0
+
+
+def cmd_campaign_run(args: argparse.Namespace) -> int:
+    import secrets
+
+    from service.campaigns.plan import CampaignPlan
+
+    missing = _campaign_extra_missing()
+    if missing:
+        print(missing, file=sys.stderr)
+        return 2
+    plan = _campaign_plan(args.spec)
+    if not isinstance(plan, CampaignPlan):
+        return 2
+    from service.campaigns.runner import dask_client, run_campaign
+    from service.campaigns.store import CampaignStore
+
+    scheduler = args.scheduler if args.scheduler is not None else os.environ.get("IMUTWIN_DASK_SCHEDULER", "")
+    try:
+        if CampaignStore(args.out).exists():
+            print(f"imutwin: {args.out} already holds a campaign (_manifest.json); choose another folder",
+                  file=sys.stderr)
+            return 2
+    except (OSError, ValueError, ImportError) as exc:
+        print(f"imutwin: --out {args.out}: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.monotonic()
+
+    def show(doc: dict[str, object]) -> None:
+        if args.quiet:
+            return
+        dt = max(time.monotonic() - t0, 1e-9)
+        done = float(doc["samples_done"])  # type: ignore[arg-type]
+        sys.stderr.write(f"\rcampaign: units {doc['units_done']}/{doc['units_total']}, pieces "
+                         f"{doc['pieces_done']}/{doc['pieces_total']}, samples {int(done)}/{doc['samples_total']} "
+                         f"({done / dt / 1e3:.0f} k/s, {dt:.0f} s)")
+        sys.stderr.flush()
+
+    where = scheduler or f"a local cluster of {args.workers or os.cpu_count()} worker processes"
+    if not args.quiet:
+        print(f"imutwin: {len(plan.units)} units, {plan.n_pieces} pieces, {plan.n_samples} samples on {where}",
+              file=sys.stderr)
+    try:
+        with dask_client(scheduler or None, args.workers) as client:
+            final = run_campaign(plan, args.out, client=client, campaign_id=secrets.token_hex(6),
+                                 on_status=show)
+    except KeyboardInterrupt:
+        print(f"\nimutwin: cancelled; the complete units stay in {args.out}", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"\nimutwin: {exc}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        sys.stderr.write("\n")
+    for err in final["errors"]:
+        print(f"imutwin: {err}", file=sys.stderr)
+    print(f"imutwin: campaign {final['state']}: {final['units_done']}/{final['units_total']} units in "
+          f"{args.out}", file=sys.stderr)
+    return 0 if final["state"] == "complete" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imutwin", description="A virtual twin of the MPU-6050 IMU.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -308,6 +404,20 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--plot", help="draw the Allan curves with their asymptotes (.png or .svg)")
     a.add_argument("--scenario-out", dest="scenario_out", help="write the ready scenario section here")
     a.set_defaults(func=cmd_analyze)
+
+    c = sub.add_parser("campaign", help="Monte Carlo campaigns on Dask (docs/api.md, 'Campaigns')")
+    csub = c.add_subparsers(dest="campaign_command", required=True)
+    cr = csub.add_parser("run", help="run a campaign spec into a Parquet dataset")
+    cr.add_argument("spec", help="campaign spec JSON file ('-' for stdin)")
+    cr.add_argument("--out", required=True, help="dataset folder or fsspec URL (file://, s3://...); must be new")
+    cr.add_argument("--scheduler", help="Dask scheduler address, tcp://HOST:8786 (IMUTWIN_DASK_SCHEDULER; "
+                                        "default: an in-process local cluster)")
+    cr.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    cr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    cr.set_defaults(func=cmd_campaign_run)
+    cv = csub.add_parser("validate", help="check a campaign spec and print its size")
+    cv.add_argument("spec", help="campaign spec JSON file ('-' for stdin)")
+    cv.set_defaults(func=cmd_campaign_validate)
 
     r = sub.add_parser("presets", help="list the sensor presets")
     r.add_argument("--json", action="store_true", help="everything, with provenance, as JSON")

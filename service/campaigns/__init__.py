@@ -6,3 +6,14 @@
 (submit the pieces, publish units, write the status). Only ``runner`` needs the
 ``campaign`` extra (dask, distributed, pyarrow, fsspec); nothing here runs at import.
 """
+
+from __future__ import annotations
+
+import importlib.util
+
+EXTRA_MODULES = ("distributed", "pyarrow", "fsspec")
+
+
+def missing_extra() -> list[str]:
+    """The modules of the ``campaign`` extra that are not installed (none: campaigns run)."""
+    return [m for m in EXTRA_MODULES if importlib.util.find_spec(m) is None]
