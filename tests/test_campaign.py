@@ -1,0 +1,340 @@
+"""Monte Carlo campaigns: the spec and its expansion (pure), validation with pointers into
+the spec, the block checkpoint, and real Dask LocalCluster runs: a 2-worker campaign equals
+the single-process run bit for bit, a cancelled campaign marks no partial unit complete, a
+worker killed mid-campaign is retried and the dataset is still complete and identical.
+
+Sizes: units of 70 s at 1 kHz (DLPF on: 32,768-sample generation blocks, so three blocks and,
+with piece_samples = one block, three chained pieces per unit; the last one short), a few
+units each; the whole file takes ~20 s on a quiet 2-core machine."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from service.campaigns.plan import Override, expand, param_type, parse_campaign, set_pointer, spec_pointer
+from service.campaigns.store import CampaignStore
+from service.problems import ProblemError
+from service.schemas.campaign import CampaignSpec
+from sim_core import MODEL_VERSION
+from sim_core.campaign import PieceResult, PieceTask, piece_ranges, run_piece
+from sim_core.presets import load_preset
+from sim_core.simulation import SampleBlock, Simulation, block_column, run
+
+pytest.importorskip("distributed")
+pa_ds = pytest.importorskip("pyarrow.dataset")
+
+SCENARIO: dict[str, Any] = {"version": 1, "duration_s": 70.0, "sensor": {"chip": {"dlpf_cfg": 3}},
+                            "output": {"fields": ["si", "counts"]}}
+SPEC: dict[str, Any] = {
+    "version": 1, "scenario": SCENARIO,
+    "sweep": {"unit_seeds": {"count": 2, "first": 10}, "noise_seeds": {"values": [7]},
+              "grid": [{"name": "dlpf", "pointer": "/sensor/chip/dlpf_cfg", "values": [3, 6]}]},
+    "output": {"piece_samples": 32768},
+}
+
+
+def spec(**sweep: Any) -> dict[str, Any]:
+    return {**SPEC, "sweep": {**SPEC["sweep"], **sweep}}
+
+
+# ------------------------------------------------------------------------------- pure parts
+
+def test_set_pointer_creates_missing_objects_and_leaves_the_input_alone():
+    doc = {"version": 1, "sensor": {"preset": "mpu6050"}, "rows": [[1, 2], [3, 4]]}
+    out = set_pointer(doc, "/sensor/chip/dlpf_cfg", 3)
+    assert out["sensor"] == {"preset": "mpu6050", "chip": {"dlpf_cfg": 3}}
+    assert doc["sensor"] == {"preset": "mpu6050"}  # not modified
+    assert set_pointer(doc, "/rows/1/0", 9)["rows"] == [[1, 2], [9, 4]]
+    assert set_pointer({"a~b": {}}, "/a~0b/c~1d", 1) == {"a~b": {"c/d": 1}}  # RFC 6901 escapes
+    with pytest.raises(ValueError, match="not one of its indices"):
+        set_pointer(doc, "/rows/2", 0)
+    with pytest.raises(ValueError, match="has no member 'x'"):
+        set_pointer(doc, "/version/x", 0)
+
+
+def test_param_type_is_one_type_per_column():
+    assert param_type([True, False]) == "bool"
+    assert param_type([1, 2]) == "int64"
+    assert param_type([1, 2.5]) == "float64"
+    assert param_type(["a", 1]) == "string"
+
+
+def test_expand_is_the_product_in_the_documented_order():
+    s = CampaignSpec.model_validate(spec(cases=[{"name": "cold", "set": {"/temperature": {"type": "constant",
+                                                                                          "temp_degc": 0}}},
+                                                {"name": "hot", "set": {"/temperature": {"type": "constant",
+                                                                                         "temp_degc": 60}}}],
+                                         noise_seeds={"count": 3}))
+    variants, units, params = expand(s)
+    assert [p.name for p in params] == ["case", "dlpf"]
+    assert [v.params for v in variants] == [{"case": "cold", "dlpf": 3}, {"case": "cold", "dlpf": 6},
+                                            {"case": "hot", "dlpf": 3}, {"case": "hot", "dlpf": 6}]
+    assert len(units) == 2 * 3 * 4 == s.sweep.n_units
+    # unit seed slowest, then noise seed, then the variant (the grid fastest)
+    assert [(u.unit_seed, u.seed, u.variant) for u in units[:5]] == [(10, 0, 0), (10, 0, 1), (10, 0, 2),
+                                                                    (10, 0, 3), (10, 1, 0)]
+    assert units[-1].unit == 23 and (units[-1].unit_seed, units[-1].seed) == (11, 2)
+    assert variants[2].overrides[0].source == "/sweep/cases/1/set/~1temperature"
+
+
+def test_expand_without_a_sweep_is_the_scenario_itself():
+    s = CampaignSpec.model_validate({"version": 1, "scenario": {**SCENARIO, "seed": 5,
+                                                                "sensor": {"unit_seed": 3}}})
+    _, units, params = expand(s)
+    assert params == [] and [(u.unit_seed, u.seed) for u in units] == [(3, 5)]
+
+
+def test_piece_ranges_cover_every_block_once_in_whole_blocks():
+    for n, block, per in ((70_000, 32768, 32768), (70_000, 32768, 1), (1, 512, 10**6), (10**6, 4096, 50_000)):
+        r = piece_ranges(n, block, per)
+        starts = [b for b, _ in r]
+        assert starts[0] == 0 and all(k >= 1 for _, k in r)
+        assert [a + k for a, k in r[:-1]] == starts[1:]  # contiguous
+        assert (r[-1][0] + r[-1][1]) * block >= n > r[-1][0] * block  # the last block holds the end
+    assert piece_ranges(70_000, 32768, 32768) == [(0, 1), (1, 1), (2, 1)]
+    assert piece_ranges(10**6, 4096, 50_000) == [(b, min(12, 245 - b)) for b in range(0, 245, 12)]
+
+
+def test_spec_pointer_names_the_override_that_made_the_difference():
+    o = (Override("/sensor/chip/dlpf_cfg", 9, "/sweep/grid/0/values/1"),
+         Override("/temperature", {}, "/sweep/cases/0/set/~1temperature"))
+    assert spec_pointer("/sensor/chip/dlpf_cfg", o) == "/sweep/grid/0/values/1"
+    assert spec_pointer("/temperature/temp_degc", o) == "/sweep/cases/0/set/~1temperature/temp_degc"
+    assert spec_pointer("/sensor/chip", o) == "/sweep/grid/0/values/1"  # nearest
+    assert spec_pointer("/duration_s", ()) == "/scenario/duration_s"
+
+
+@pytest.mark.parametrize(("change", "pointer", "words"), [
+    ({"scenario": {**SCENARIO, "duration_s": -1}}, "/scenario/duration_s", "greater than 0"),
+    ({"sweep": {"unit_seeds": {"count": 2, "values": [1]}}}, "/sweep/unit_seeds", "count"),
+    ({"sweep": {"grid": [{"name": "dlpf", "pointer": "/sensor/chip/dlpf_cfg", "values": [3, 9]}]}},
+     "/sweep/grid/0/values/1", "less than or equal to 7"),
+    ({"sweep": {"grid": [{"name": "s", "pointer": "/seed", "values": [1]}]}}, "/sweep/grid/0/pointer",
+     "noise_seeds"),
+    ({"sweep": {"grid": [{"name": "o", "pointer": "/output/fields", "values": [["si"]]}]}},
+     "/sweep/grid/0/pointer", "cannot be swept"),
+    ({"sweep": {"grid": [{"name": "x", "pointer": "/duration_s/x", "values": [1]}]}}, "/sweep/grid/0/pointer",
+     "no member"),
+    ({"sweep": {"grid": [{"name": "p", "pointer": "/sensor/preset", "values": ["mpu6050", "bmi160"]}]}},
+     "/sweep/grid/0/values/1", "preset 'bmi160'"),
+    ({"sweep": {"cases": [{"name": "x", "set": {"/temperature": {"type": "constant", "temp_degc": 900}}}]}},
+     "/sweep/cases/0/set/~1temperature/temp_degc", "less than or equal to 150"),
+    ({"sweep": {"unit_seeds": {"count": 1000}, "noise_seeds": {"count": 1000}}}, "/sweep",
+     "at most 100000"),
+    ({"output": {"piece_samples": 0}}, "/output/piece_samples", "greater than or equal to 1"),
+    ({"extra": 1}, "/extra", "Extra inputs"),
+])
+def test_bad_specs_are_422_at_the_member_of_the_spec(change, pointer, words):
+    with pytest.raises(ProblemError) as e:
+        parse_campaign(json.dumps({**SPEC, **change}))
+    p = e.value.body()
+    assert (p["status"], p["type"]) == (422, "urn:imutwin:problem:invalid-campaign")
+    assert p["pointer"] == pointer, p
+    assert words in p["detail"], p
+
+
+def test_malformed_spec_is_400():
+    with pytest.raises(ProblemError) as e:
+        parse_campaign(b"{nope")
+    assert e.value.status == 400
+
+
+def test_a_checkpoint_continues_the_run_bit_for_bit_in_a_new_simulation():
+    plan = parse_campaign(json.dumps(SPEC))
+    cfg, seed = plan.units[0].converted.config, plan.units[0].converted.seed
+    ref = run(cfg, seed=seed)
+    first = Simulation(cfg, seed=seed)
+    parts = [first.read_block()]
+    cp = first.checkpoint()
+    parts += list(Simulation(cfg, seed=seed, start=cp).blocks())
+    cat = SampleBlock.concatenate([p for p in parts if p is not None])
+    for name in ("gyro_rad_s", "accel_m_s2", "gyro_counts", "accel_counts", "t_s", "q_nb", "temp_degc"):
+        assert np.array_equal(getattr(cat, name), getattr(ref, name)), name
+    first.read(5)
+    with pytest.raises(ValueError, match="block boundary"):
+        first.checkpoint()  # mid-block: the carried state is already past this block
+
+
+# ----------------------------------------------------------------------------- on Dask
+
+@pytest.fixture(scope="module")
+def client():
+    from service.campaigns.runner import dask_client
+
+    with dask_client(n_workers=2) as c:
+        yield c
+
+
+def reference_columns(plan: Any, unit: int) -> dict[str, np.ndarray]:
+    """The unit computed in this process by sim_core.run, in the dataset's columns."""
+    u = plan.units[unit]
+    ref = run(u.converted.config, seed=u.converted.seed)
+    return {c.name: np.asarray(block_column(ref, c.attr, c.axis, c.scale)) for c in plan.columns}
+
+
+def read_units(root: str) -> dict[int, Any]:
+    import fsspec
+
+    fs, path = fsspec.core.url_to_fs(root)  # any URL: pyarrow reads through fsspec's filesystem
+    t = pa_ds.dataset(path, filesystem=fs, format="parquet", partitioning="hive").to_table()
+    out = {}
+    for k in sorted(set(t.column("unit").to_pylist())):
+        sub = t.filter(pa_ds.field("unit") == k).sort_by("sample")
+        out[k] = sub
+    return out
+
+
+def assert_dataset_equals_reference(plan: Any, root: str) -> None:
+    units = read_units(root)
+    assert sorted(units) == list(range(len(plan.units)))
+    for k, table in units.items():
+        ref = reference_columns(plan, k)
+        assert table.num_rows == plan.units[k].n_samples
+        assert np.array_equal(table.column("sample").to_numpy(), np.arange(table.num_rows))
+        for name, want in ref.items():
+            got = table.column(name).to_numpy()
+            assert got.dtype == want.dtype and np.array_equal(got, want), (k, name)  # bit for bit
+        for name, value in plan.units[k].params.items():
+            assert set(table.column(name).to_pylist()) == {value}
+
+
+def test_two_workers_equal_the_single_process_run_bit_for_bit(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(SPEC))
+    assert len(plan.units) == 4 and plan.n_pieces == 12  # 3 chained pieces per unit
+    root = str(tmp_path / "ds")
+    seen: list[dict[str, Any]] = []
+    final = run_campaign(plan, root, client=client, campaign_id="eq", on_status=seen.append)
+    assert final["state"] == "complete", final
+    assert (final["units_done"], final["pieces_done"], final["samples_done"]) == (4, 12, 4 * 70_000)
+    assert_dataset_equals_reference(plan, root)
+    # progress went up in steps, and a unit was complete before the end
+    assert any(0 < d["units_done"] < 4 for d in seen)
+    man = CampaignStore(root).read_json("_manifest.json")
+    assert man["model_version"] == MODEL_VERSION and man["state"] == "complete"
+    assert [u["status"] for u in man["units"]] == ["complete"] * 4
+    u1 = man["units"][1]
+    assert (u1["unit_seed"], u1["seed"], u1["params"]) == (10, 7, {"dlpf": 6})
+    drawn = load_preset("mpu6050").unit_values(10)  # the truth: the preset's draw for unit seed 10
+    assert u1["drawn"]["gyro"]["bias_dps"] == drawn["gyro"]["bias_dps"]
+    assert man["variants"][1]["scenario"]["sensor"]["chip"]["dlpf_cfg"] == 6
+    # pandas reads the folder as it is (the _manifest/_status files are not data)
+    pd = pytest.importorskip("pandas")
+    df = pd.read_parquet(root)
+    assert len(df) == 4 * 70_000 and {"unit", "dlpf", "gyro_x_counts"} <= set(df.columns)
+    assert not list(Path(root).rglob(".piece-*"))  # every piece was published
+
+
+def test_a_file_url_and_float32(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps({**spec(unit_seeds={"count": 1}, grid=[]),
+                                      "output": {"dtype": "float32", "piece_samples": 40_000}}))
+    root = (tmp_path / "f32").as_uri()
+    assert run_campaign(plan, root, client=client, campaign_id="f32")["state"] == "complete"
+    t = read_units(root)[0]
+    u = plan.units[0]
+    ref = run(u.converted.config, seed=u.converted.seed, dtype=np.float32)
+    assert t.column("gyro_x_rad_s").type.bit_width == 32
+    assert np.array_equal(t.column("gyro_x_rad_s").to_numpy(), ref.gyro_rad_s[:, 0])
+
+
+def test_memory_url_with_a_threaded_cluster():
+    """memory:// is one process's memory: the workers must be threads of this process."""
+    from distributed import Client, LocalCluster
+
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(spec(unit_seeds={"count": 1}, grid=[])))
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                      dashboard_address="127.0.0.1:0") as lc, Client(lc) as c:
+        final = run_campaign(plan, "memory://campaign-test", client=c, campaign_id="mem")
+    assert final["state"] == "complete"
+    assert_dataset_equals_reference(plan, "memory://campaign-test")
+
+
+def test_cancel_leaves_no_partial_unit_marked_complete(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(spec(unit_seeds={"count": 6})))  # 12 units, 36 pieces
+    root = str(tmp_path / "cancel")
+    store = CampaignStore(root)
+
+    def on_status(doc: dict[str, Any]) -> None:
+        if doc["units_done"] >= 1 and not store.cancel_requested():
+            store.request_cancel()  # what DELETE does, from any process
+
+    final = run_campaign(plan, root, client=client, campaign_id="cx", on_status=on_status)
+    assert final["state"] == "cancelled", final
+    assert 1 <= final["units_done"] < 12
+    man = store.read_json("_manifest.json")
+    complete = {u["unit"] for u in man["units"] if u["status"] == "complete"}
+    assert complete == set(final["complete_units"])
+    assert {u["status"] for u in man["units"]} == {"complete", "cancelled"}
+    # every unit marked complete is whole, and nothing else is in the dataset
+    units = read_units(root)
+    assert set(units) == complete
+    for k in complete:
+        assert units[k].num_rows == plan.units[k].n_samples
+    # the unfinished units' folders are gone (a piece still running when the campaign was
+    # cancelled may write a hidden .piece file afterwards; readers skip those)
+    assert not list(Path(root).rglob("part-*.parquet")) or all(
+        int(p.parent.name.split("=")[1]) in complete for p in Path(root).rglob("part-*.parquet"))
+
+
+def test_a_killed_worker_is_retried_and_the_dataset_is_complete_and_identical(client, tmp_path):
+    """The piece of unit 1 that starts at block 1 kills its own worker process the first
+    time it runs (a marker file says it did): Dask runs it again elsewhere."""
+    from service.campaigns.runner import run_campaign
+
+    marker = tmp_path / "killed-once"
+
+    def killer(task: PieceTask, previous: PieceResult | None) -> PieceResult:
+        if task.unit == 1 and task.piece == 1 and not os.path.exists(marker):
+            with open(marker, "w") as f:
+                f.write(str(os.getpid()))
+            os._exit(1)  # the worker process dies mid-task, as a crash or an OOM kill would
+        return run_piece(task, previous)
+
+    plan = parse_campaign(json.dumps(SPEC))
+    pids_before = set(client.run(os.getpid).values())
+    root = str(tmp_path / "killed")
+    final = run_campaign(plan, root, client=client, campaign_id="kill", piece_fn=killer)
+    assert marker.exists(), "the killing piece never ran"
+    assert int(marker.read_text()) in pids_before  # one of the workers died ...
+    assert final["state"] == "complete", final  # ... and the campaign finished all the same
+    assert_dataset_equals_reference(plan, root)
+
+
+def test_status_is_interrupted_when_the_owner_stops_beating(tmp_path):
+    store = CampaignStore(str(tmp_path / "s"))
+    store.write_json("_status.json", {"state": "running", "heartbeat_unix": 1000.0})
+    assert store.status(now=1010.0)["state"] == "running"
+    assert store.status(now=1000.0 + 31)["state"] == "interrupted"  # STALE_S = 30 s
+
+
+def test_a_folder_that_holds_a_campaign_is_refused(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    root = str(tmp_path / "twice")
+    CampaignStore(root).write_json("_manifest.json", {})
+    with pytest.raises(FileExistsError):
+        run_campaign(parse_campaign(json.dumps(SPEC)), root, client=client, campaign_id="x")
+
+
+def test_sim_core_campaign_imports_no_web_code():
+    import ast
+
+    src = (Path(__file__).resolve().parents[1] / "sim_core" / "campaign.py").read_text()
+    tree = list(ast.walk(ast.parse(src)))
+    names = {a.name.split(".")[0] for n in tree if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module.split(".")[0] for n in tree if isinstance(n, ast.ImportFrom) and n.module}
+    assert names <= {"__future__", "math", "secrets", "time", "collections", "dataclasses", "typing", "numpy",
+                     "sim_core", "pyarrow", "fsspec"}, names
