@@ -22,6 +22,7 @@ from service.auth import ApiKeyMiddleware, ApiKeys, cors_options, redact_keys_in
 from service.metrics import CLIENT_CLOSED, MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
 from service.routes import (
+    campaigns,
     dashboard,
     devices,
     docs,
@@ -32,6 +33,7 @@ from service.routes import (
     simulations,
     streams,
 )
+from service.schemas.campaign import CampaignSpec
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
@@ -109,7 +111,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
         return app.openapi_schema
     schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
     comps = schema.setdefault("components", {}).setdefault("schemas", {})
-    for model in (Scenario, ProblemResponse, SimulationJsonResponse):
+    for model in (Scenario, CampaignSpec, ProblemResponse, SimulationJsonResponse):
         js = model.model_json_schema(ref_template="#/components/schemas/{model}")
         for name, sub in js.pop("$defs", {}).items():
             if name in comps and comps[name] != sub:  # pragma: no cover - guarded by a test
@@ -153,6 +155,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:  # a server that shuts the app down without drain() first: sessions still end
             state.ready = False
             going_away.begin()
+            # this process's campaigns are cancelled (their complete units stay), its cluster closed
+            await anyio.to_thread.run_sync(state.campaigns.close)
 
     # docs_url/redoc_url off: FastAPI's pages load Swagger UI from a CDN; routes/docs.py serves ours
     app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan,
@@ -161,7 +165,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
     app.state.going_away = going_away  # WebSocket sessions end when the app shuts down
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
-              devices.router, dashboard.router, recordings.router, docs.router):
+              devices.router, dashboard.router, recordings.router, docs.router, campaigns.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)
@@ -175,7 +179,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redact_keys_in_logs()  # ?api_key= must not end up in uvicorn's log lines
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, **cors_options(settings.cors_origins),
-                           allow_methods=["GET", "POST"], allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
+                           allow_methods=["GET", "POST", "DELETE"], allow_headers=["*"],
+                           expose_headers=EXPOSED_HEADERS)
     app.add_middleware(MetricsMiddleware, metrics=state.metrics)
 
     def openapi() -> dict[str, Any]:

@@ -323,14 +323,15 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
         dt = max(time.monotonic() - t0, 1e-9)
         done = float(doc["samples_done"])  # type: ignore[arg-type]
         sys.stderr.write(f"\rcampaign: units {doc['units_done']}/{doc['units_total']}, pieces "
-                         f"{doc['pieces_done']}/{doc['pieces_total']}, samples {int(done)}/{doc['samples_total']} "
+                         f"{doc['pieces_done']}/{doc['pieces_total']}, "
+                         f"samples {int(done)}/{doc['samples_total']} "
                          f"({done / dt / 1e3:.0f} k/s, {dt:.0f} s)")
         sys.stderr.flush()
 
     where = scheduler or f"a local cluster of {args.workers or os.cpu_count()} worker processes"
     if not args.quiet:
-        print(f"imutwin: {len(plan.units)} units, {plan.n_pieces} pieces, {plan.n_samples} samples on {where}",
-              file=sys.stderr)
+        print(f"imutwin: {len(plan.units)} units, {plan.n_pieces} pieces, {plan.n_samples} samples "
+              f"on {where}", file=sys.stderr)
     try:
         with dask_client(scheduler or None, args.workers) as client:
             final = run_campaign(plan, args.out, client=client, campaign_id=secrets.token_hex(6),
@@ -409,10 +410,12 @@ def build_parser() -> argparse.ArgumentParser:
     csub = c.add_subparsers(dest="campaign_command", required=True)
     cr = csub.add_parser("run", help="run a campaign spec into a Parquet dataset")
     cr.add_argument("spec", help="campaign spec JSON file ('-' for stdin)")
-    cr.add_argument("--out", required=True, help="dataset folder or fsspec URL (file://, s3://...); must be new")
+    cr.add_argument("--out", required=True,
+                    help="dataset folder or fsspec URL (file://, s3://...); must be new")
     cr.add_argument("--scheduler", help="Dask scheduler address, tcp://HOST:8786 (IMUTWIN_DASK_SCHEDULER; "
                                         "default: an in-process local cluster)")
-    cr.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    cr.add_argument("--workers", type=int,
+                    help="worker processes of the local cluster (default: one per core)")
     cr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     cr.set_defaults(func=cmd_campaign_run)
     cv = csub.add_parser("validate", help="check a campaign spec and print its size")

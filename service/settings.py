@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import tempfile
 from pathlib import Path
 from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
@@ -123,6 +124,25 @@ class Settings(BaseSettings):
         default=None, ge=1, le=10_000,
         description="concurrent device sessions one client may hold; default half of max_devices "
                     "(at least 1)")
+
+    # -- Monte Carlo campaigns (service/campaigns/, docs/api.md "Campaigns"): per service, the
+    # state lives in campaign_dir, so every worker process sees (and counts) the same campaigns
+    dask_scheduler: str = Field(
+        default="", max_length=500,
+        description="Dask scheduler campaigns run on (tcp://host:8786); empty: an in-process LocalCluster "
+                    "started with the first campaign")
+    campaign_dir: str = Field(
+        default_factory=lambda: os.path.join(tempfile.gettempdir(), "imutwin-campaigns"), min_length=1,
+        max_length=2000,
+        description="where campaign datasets are written, one folder per campaign: a local folder or an "
+                    "fsspec URL (s3://bucket/prefix; it must be reachable from the Dask workers)")
+    campaign_workers: int | None = Field(
+        default=None, ge=1, le=1024,
+        description="worker processes of the in-process LocalCluster (default: one per core)")
+    max_concurrent_campaigns: int = Field(
+        default=2, ge=1, le=1000,
+        description="campaigns queued or running at once, counted over the whole service (all worker "
+                    "processes, from the status files in campaign_dir); one more is a 429")
 
     @field_validator("api_keys", mode="before")
     @classmethod

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from starlette.requests import HTTPConnection
 
+from service.campaigns.manager import CampaignManager
 from service.limits import BatchGate, SlotLimiter
 from service.memory import IdleTrimmer
 from service.metrics import Metrics
@@ -21,6 +22,7 @@ class ServiceState:
     devices: SlotLimiter = field(init=False)
     batches: BatchGate = field(init=False)
     trimmer: IdleTrimmer = field(init=False)
+    campaigns: CampaignManager = field(init=False)
 
     def __post_init__(self) -> None:
         s = self.settings
@@ -30,6 +32,7 @@ class ServiceState:
         self.trimmer = IdleTrimmer()
         self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches,
                                  on_idle=self.trimmer.idle)
+        self.campaigns = CampaignManager(s)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:

@@ -184,7 +184,8 @@ def write_table(table: Any, path: str, *, compression: str, storage_options: Map
     fs.mv(tmp, p)
 
 
-def publish_unit(root: str, unit: int, n_pieces: int, storage_options: Mapping[str, Any] | None = None) -> None:
+def publish_unit(root: str, unit: int, n_pieces: int,
+                 storage_options: Mapping[str, Any] | None = None) -> None:
     """Make a unit's written pieces part of the dataset (hidden names -> ``part-*``); run
     once all its pieces are written. Idempotent: a piece already renamed is skipped."""
     import fsspec

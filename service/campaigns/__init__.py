@@ -9,11 +9,17 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 
-EXTRA_MODULES = ("distributed", "pyarrow", "fsspec")
+EXTRA_MODULES = ("distributed", "pyarrow.parquet", "fsspec")
 
 
 def missing_extra() -> list[str]:
-    """The modules of the ``campaign`` extra that are not installed (none: campaigns run)."""
-    return [m for m in EXTRA_MODULES if importlib.util.find_spec(m) is None]
+    """The modules of the ``campaign`` extra that cannot be imported (none: campaigns run)."""
+    missing = []
+    for m in EXTRA_MODULES:
+        try:
+            importlib.import_module(m)
+        except ImportError:
+            missing.append(m.split(".")[0])
+    return missing

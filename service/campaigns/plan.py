@@ -81,7 +81,8 @@ def set_pointer(doc: Mapping[str, Any], pointer: str, value: Any) -> dict[str, A
                 node = node.setdefault(tok, {})
         elif isinstance(node, list):
             if not (tok.isdigit() and int(tok) < len(node)) or (len(tok) > 1 and tok.startswith("0")):
-                raise ValueError(f"{where} is an array of {len(node)} items; {tok!r} is not one of its indices")
+                raise ValueError(f"{where} is an array of {len(node)} items; "
+                                 f"{tok!r} is not one of its indices")
             if last:
                 node[int(tok)] = copy.deepcopy(value)
             else:
@@ -128,7 +129,7 @@ def expand(spec: CampaignSpec) -> tuple[list[Variant], list[UnitSpec], list[Para
         columns.append(ParamColumn(name="case", arrow_type="string"))
     axis_types = [param_type([param_value(v) for v in a.values]) for a in sw.grid]
     columns += [ParamColumn(name=a.name, arrow_type=t) for a, t in zip(sw.grid, axis_types, strict=True)]  # type: ignore[arg-type]
-    case_choices: list[tuple[int, Any] | None] = list(enumerate(sw.cases)) or [None]  # type: ignore[arg-type]
+    case_choices: list[tuple[int, Any] | None] = [*enumerate(sw.cases)] or [None]
     axis_choices = [list(enumerate(a.values)) for a in sw.grid]
     variants: list[Variant] = []
     for case_item, *point in itertools.product(case_choices, *axis_choices):
@@ -137,7 +138,8 @@ def expand(spec: CampaignSpec) -> tuple[list[Variant], list[UnitSpec], list[Para
         if case_item is not None:
             ci, case = case_item
             params["case"] = case.name
-            overrides += [Override(pointer=p, value=v, source=f"/sweep/cases/{ci}/set/{escape_pointer_token(p)}")
+            overrides += [Override(pointer=p, value=v,
+                                   source=f"/sweep/cases/{ci}/set/{escape_pointer_token(p)}")
                           for p, v in case.set.items()]
         for ai, (axis, (vi, v)) in enumerate(zip(sw.grid, point, strict=True)):
             params[axis.name] = _as_type(param_value(v), axis_types[ai])
@@ -193,8 +195,8 @@ def _variant_problem(exc: ProblemError, variant: Variant) -> ProblemError:
     first = errors[0] if errors else FieldError(detail=exc.detail, pointer="")
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
     params = ", ".join(f"{k}={v}" for k, v in variant.params.items())
-    return ProblemError(422, "invalid-campaign", f"{first.pointer or '/'}: {first.detail} (with {params}){more}",
-                        errors)
+    return ProblemError(422, "invalid-campaign",
+                        f"{first.pointer or '/'}: {first.detail} (with {params}){more}", errors)
 
 
 @dataclass(frozen=True)

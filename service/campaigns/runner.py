@@ -64,7 +64,8 @@ def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> I
         yield client
 
 
-def manifest(plan: CampaignPlan, campaign_id: str, root: str, unit_status: Mapping[int, str]) -> dict[str, Any]:
+def manifest(plan: CampaignPlan, campaign_id: str, root: str,
+             unit_status: Mapping[int, str]) -> dict[str, Any]:
     """The manifest document: everything needed to interpret (and reproduce) the dataset."""
     spec = plan.spec
     return {
@@ -127,7 +128,8 @@ class StatusWriter:
     """_status.json, rewritten when asked (at most every ``STATUS_EVERY_S`` unless forced) and
     at least every ``HEARTBEAT_S`` by a thread, which also polls the cancel marker."""
 
-    def __init__(self, store: CampaignStore, progress: Progress, on_write: Callable[[dict[str, Any]], None] | None,
+    def __init__(self, store: CampaignStore, progress: Progress,
+                 on_write: Callable[[dict[str, Any]], None] | None,
                  should_cancel: Callable[[], bool] | None, on_cancel: Callable[[], None]) -> None:
         self.store, self.progress = store, progress
         self._on_write, self._should_cancel, self._on_cancel = on_write, should_cancel, on_cancel
@@ -135,7 +137,8 @@ class StatusWriter:
         self._last = 0.0
         self.cancelled = threading.Event()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._beat, name=f"campaign-{progress.campaign_id}", daemon=True)
+        self._thread = threading.Thread(target=self._beat, name=f"campaign-{progress.campaign_id}",
+                                        daemon=True)
 
     def start(self) -> None:
         self.write(force=True)
@@ -155,8 +158,8 @@ class StatusWriter:
     def _beat(self) -> None:
         next_beat = time.monotonic() + HEARTBEAT_S
         while not self._stop.wait(CANCEL_POLL_S):
-            if not self.cancelled.is_set() and (
-                    (self._should_cancel is not None and self._should_cancel()) or self.store.cancel_requested()):
+            asked = self._should_cancel is not None and self._should_cancel()
+            if not self.cancelled.is_set() and (asked or self.store.cancel_requested()):
                 self.cancelled.set()
                 self._on_cancel()
             if time.monotonic() >= next_beat:

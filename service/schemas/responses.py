@@ -140,3 +140,34 @@ class SimulationJsonResponse(Out):
     columns_order: list[str]
     units: dict[str, str] = Field(description="column name -> unit")
     columns: dict[str, list[float | int]] = Field(description="column name -> values, one per sample")
+
+
+class CampaignLinksInfo(Out):
+    self: str = Field(description="this resource")
+    events: str = Field(description="progress as server-sent events (text/event-stream)")
+
+
+class CampaignResponse(Out):
+    """A campaign resource: its state and progress, read from its folder (any worker answers)."""
+
+    id: str
+    state: str = Field(description="queued, running, complete, cancelled, failed, or interrupted (the "
+                                   "process running it stopped)")
+    output: str = Field(description="the dataset's folder or URL (Parquet, hive-partitioned by unit, "
+                                    "with _manifest.json)")
+    units_total: int
+    units_done: int = Field(description="units written and published (complete)")
+    units_failed: int
+    pieces_total: int
+    pieces_done: int
+    samples_total: int
+    samples_done: int
+    errors: list[dict[str, Any]] = Field(description="what went wrong, per unit or for the campaign")
+    started: str | None = None
+    finished: str | None = None
+    updated: str | None = None
+    links: CampaignLinksInfo
+
+
+class CampaignListResponse(Out):
+    campaigns: list[CampaignResponse]

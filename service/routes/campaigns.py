@@ -1,0 +1,126 @@
+"""``/v1/campaigns``: Monte Carlo campaigns on Dask (docs/api.md, "Campaigns").
+
+``POST`` validates the spec (problems point into it), admits it against the service-wide
+cap and starts it: 202 with ``Location``. ``GET /{id}`` and ``GET`` read the status files in
+``campaign_dir``, ``DELETE /{id}`` asks the owner to cancel (a marker file, so any worker
+process can), ``GET /{id}/events`` streams the status as server-sent events until the
+campaign ends. Without the ``campaign`` extra every endpoint is a 503 naming it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from typing import Annotated, Any
+
+import anyio
+import anyio.to_thread
+from fastapi import APIRouter, Depends, Path, Request, Response
+from fastapi.responses import StreamingResponse
+
+from service.campaigns.manager import TERMINAL_STATES, CampaignManager
+from service.limits import JSON_BODY_TYPES, read_body, require_content_type
+from service.routes import problem_responses
+from service.schemas.responses import CampaignListResponse, CampaignResponse
+from service.state import ServiceState, get_state
+
+router = APIRouter(prefix="/v1/campaigns", tags=["campaigns"])
+State = Annotated[ServiceState, Depends(get_state)]
+CampaignId = Annotated[str, Path(pattern=r"^[0-9a-f]{12}$", description="the campaign's id")]
+EVENT_POLL_S = 0.5  # how often the events stream reads the status file
+KEEP_ALIVE_S = 15.0  # an SSE comment this often keeps proxies from closing a quiet stream
+
+SPEC_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "A campaign spec (version 1); see docs/api.md and the CampaignSpec schema.",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/CampaignSpec"}}},
+    }
+}
+
+
+def resource(doc: dict[str, Any]) -> CampaignResponse:
+    """The API's view of a status document (owner and heartbeat stay in the file)."""
+    cid = str(doc["id"])
+    base = f"/v1/campaigns/{cid}"
+    fields = {k: doc.get(k) for k in CampaignResponse.model_fields if k != "links"}
+    fields["errors"] = list(doc.get("errors") or [])
+    return CampaignResponse.model_validate({**fields, "links": {"self": base, "events": f"{base}/events"}})
+
+
+def _manager(state: ServiceState) -> CampaignManager:
+    return state.campaigns
+
+
+@router.post("", status_code=202, summary="Start a campaign",
+             responses={202: {"description": "Accepted: the campaign resource (Location: its URL)"},
+                        **problem_responses(400, 413, 415, 422, 429, 503)},
+             openapi_extra=SPEC_BODY)
+async def create_campaign(request: Request, response: Response, state: State) -> CampaignResponse:
+    require_content_type(request, JSON_BODY_TYPES)
+    m = _manager(state)
+    m.check_available()
+    body = await read_body(request, state.settings.max_message_bytes, timeout_s=state.settings.body_timeout_s,
+                           expected="a campaign spec")
+
+    def plan_and_submit() -> dict[str, Any]:
+        from service.campaigns.plan import parse_campaign
+
+        return m.submit(parse_campaign(body))
+
+    doc = await anyio.to_thread.run_sync(plan_and_submit)
+    out = resource(doc)
+    response.headers["Location"] = out.links.self
+    return out
+
+
+@router.get("", summary="List the campaigns", responses=problem_responses(503))
+async def list_campaigns(state: State) -> CampaignListResponse:
+    docs = await anyio.to_thread.run_sync(_manager(state).list)
+    return CampaignListResponse(campaigns=[resource(d) for d in docs])
+
+
+@router.get("/{campaign_id}", summary="A campaign's state and progress",
+            responses=problem_responses(404, 503))
+async def get_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
+    return resource(await anyio.to_thread.run_sync(_manager(state).status, campaign_id))
+
+
+@router.delete("/{campaign_id}", status_code=202, summary="Cancel a campaign (its complete units stay)",
+               responses=problem_responses(404, 503))
+async def cancel_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
+    return resource(await anyio.to_thread.run_sync(_manager(state).cancel, campaign_id))
+
+
+@router.get("/{campaign_id}/events", summary="Progress as server-sent events",
+            description="`event: status` with the campaign resource as `data`, each time it changes; the "
+                        "stream ends after the campaign's last state (complete, cancelled, failed, "
+                        "interrupted).",
+            response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}},
+                       **problem_responses(404, 503)})
+async def campaign_events(campaign_id: CampaignId, state: State) -> StreamingResponse:
+    m = _manager(state)
+    first = await anyio.to_thread.run_sync(m.status, campaign_id)  # 404 before the stream starts
+
+    async def events() -> AsyncIterator[bytes]:
+        doc: dict[str, Any] | None = first
+        last: str | None = None
+        quiet_since = anyio.current_time()
+        while True:
+            if doc is not None:
+                text = resource(doc).model_dump_json()
+                if text != last:
+                    last = text
+                    quiet_since = anyio.current_time()
+                    yield f"event: status\ndata: {text}\n\n".encode()
+                    if doc.get("state") in TERMINAL_STATES:
+                        return
+            if anyio.current_time() - quiet_since >= KEEP_ALIVE_S:
+                quiet_since = anyio.current_time()
+                yield b": keep-alive\n\n"
+            await anyio.sleep(EVENT_POLL_S)
+            doc = await anyio.to_thread.run_sync(m.store(campaign_id).status)
+
+    return StreamingResponse(events(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
