@@ -87,7 +87,20 @@ async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
     if exc.status_code == 404 and detail == "Not Found":
         detail = f"no resource at {request.url.path}"
-    return _problem(ProblemError(exc.status_code, kind, detail, headers=dict(exc.headers or {})), request)
+    headers = dict(exc.headers or {})
+    if exc.status_code == 405:  # Starlette's Allow names the first route of the path only
+        headers["Allow"] = ", ".join(allowed_methods(request))
+    return _problem(ProblemError(exc.status_code, kind, detail, headers=headers), request)
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at the request's path (a path may have a route per method)."""
+    methods: set[str] = set()
+    for route in request.app.routes:
+        regex, route_methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
+        if regex is not None and route_methods and regex.match(request.url.path):
+            methods |= set(route_methods)
+    return sorted(methods)
 
 
 async def _on_client_disconnect(request: Request, exc: Exception) -> Response:
@@ -148,6 +161,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
+        state.campaigns.open()
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:

@@ -26,6 +26,7 @@ PROBLEM_TYPES: dict[str, str] = {
     "invalid-campaign": "The campaign spec is invalid",
     "campaigns-unavailable": "Campaigns need the campaign extra (pip install imutwin[campaign])",
     "too-many-campaigns": "Too many campaigns are running",
+    "campaign-too-large": "The campaign has more samples than this server runs",
     "invalid-parameter": "A request parameter is invalid",
     "malformed-recording": "The uploaded recording cannot be read",
     "invalid-recording": "The uploaded recording cannot be analysed",

@@ -139,6 +139,10 @@ class Settings(BaseSettings):
     campaign_workers: int | None = Field(
         default=None, ge=1, le=1024,
         description="worker processes of the in-process LocalCluster (default: one per core)")
+    max_campaign_samples: int = Field(
+        default=10_000_000_000, ge=0, le=10**15,
+        description="most output samples (all units) one campaign may have; more is a 413 (0: every "
+                    "campaign is refused). A 1 kHz si sample is ~15 bytes of Parquet")
     max_concurrent_campaigns: int = Field(
         default=2, ge=1, le=1000,
         description="campaigns queued or running at once, counted over the whole service (all worker "

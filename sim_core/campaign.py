@@ -179,8 +179,12 @@ def write_table(table: Any, path: str, *, compression: str, storage_options: Map
     parent = p.rsplit("/", 1)[0]
     fs.makedirs(parent, exist_ok=True)
     tmp = f"{parent}/.tmp-{secrets.token_hex(6)}-{p.rsplit('/', 1)[1]}"
+    # dictionary pages pay off for the quantised sensor columns and the constant sweep ones, not
+    # for the monotonic sample index and times (they would fall back to plain after the work)
+    monotonic = {"sample", "t_s", "t_true_s"}
     with fs.open(tmp, "wb") as f:
-        pq.write_table(table, f, compression=compression)
+        pq.write_table(table, f, compression=compression,
+                       use_dictionary=[c for c in table.column_names if c not in monotonic])
     fs.mv(tmp, p)
 
 

@@ -51,6 +51,16 @@ def test_a_bad_spec_is_422_with_the_pointer_into_the_spec(client):
     assert client.post("/v1/campaigns", content=json.dumps(spec(1))).status_code == 415
 
 
+def test_a_campaign_over_the_sample_limit_is_413_before_it_starts(tmp_path):
+    with TestClient(create_app(Settings(campaign_dir=str(tmp_path), max_campaign_samples=139_999))) as c:
+        r = c.post("/v1/campaigns", content=json.dumps(spec(2)), headers=JSON)  # 2 x 70,000 samples
+        assert r.status_code == 413, r.text
+        p = r.json()
+        assert (p["type"], p["pointer"], p["n_samples"]) == ("urn:imutwin:problem:campaign-too-large", "/sweep",
+                                                            140_000)
+        assert c.get("/v1/campaigns").json() == {"campaigns": []}  # nothing was started
+
+
 def test_unknown_campaigns_are_404(client):
     assert client.get("/v1/campaigns/0123456789ab").status_code == 404
     assert client.delete("/v1/campaigns/0123456789ab").status_code == 404

@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import os
 import re
+import tempfile
 
 import pytest
 
@@ -26,8 +27,11 @@ from service.settings import Settings  # noqa: E402
 
 EXAMPLES = int(os.environ.get("IMUTWIN_FUZZ_EXAMPLES", "60"))
 SEED = int(os.environ.get("IMUTWIN_FUZZ_SEED", "20261216"))
+# max_campaign_samples=0: every campaign the fuzzer makes valid is refused (413) once it is
+# planned, so the spec's validation is fuzzed without starting Dask clusters
 FUZZ_SETTINGS = Settings(max_samples_per_batch=20_000, max_message_bytes=256 * 1024,
-                         max_json_batch_bytes=1024 * 1024)
+                         max_json_batch_bytes=1024 * 1024, max_campaign_samples=0,
+                         campaign_dir=os.path.join(tempfile.mkdtemp(prefix="imutwin-fuzz-"), "campaigns"))
 
 # Every built-in check is on (schemathesis' default). Two get the statuses this API uses for
 # them: a 413 (body or batch over a limit) is a refusal of invalid data as good as a 400; and

@@ -190,6 +190,11 @@ class CampaignManager:
                 ev.set()
         return doc
 
+    def open(self) -> None:
+        """Startup (the app's lifespan): campaigns may be submitted (again, after a close)."""
+        with self._lock:
+            self._closed = False
+
     def close(self, within_s: float = 30.0) -> None:
         """Shutdown: cancel this process's campaigns (their complete units stay), wait for their
         threads up to ``within_s``, close the Dask client (and its LocalCluster)."""
@@ -201,4 +206,6 @@ class CampaignManager:
         deadline = time.monotonic() + within_s
         for t in threads:
             t.join(max(0.0, deadline - time.monotonic()))
-        self._client_stack.close()
+        with self._lock:
+            stack, self._client_stack, self._client = self._client_stack, contextlib.ExitStack(), None
+        stack.close()

@@ -253,9 +253,19 @@ def _truth(unit: UnitSpec, scenario: Scenario, conv: ConvertedScenario) -> dict[
             "turn_on_bias_m_s2": sim.turn_on_bias_m_s2.tolist()}
 
 
-def plan_campaign(document: Any) -> CampaignPlan:
+def too_large(n_samples: int, max_samples: int) -> ProblemError:
+    return ProblemError(
+        413, "campaign-too-large",
+        f"the campaign has {n_samples} samples; this server runs at most {max_samples} in one campaign "
+        "(IMUTWIN_MAX_CAMPAIGN_SAMPLES): fewer units, shorter scenarios, or the CLI on your own cluster",
+        [FieldError(detail=f"{n_samples} samples > {max_samples}", pointer="/sweep", code="too_many_samples")],
+        extra={"n_samples": n_samples, "max_campaign_samples": max_samples})
+
+
+def plan_campaign(document: Any, *, max_samples: int | None = None) -> CampaignPlan:
     """Validate the spec, every variant and every unit; the plan to run, or a 422 problem
-    whose pointers are into the spec."""
+    whose pointers are into the spec (413 past ``max_samples`` in all, checked once every
+    variant's length is known, before the other units are converted)."""
     spec = validate_campaign(document)
     base = document["scenario"]
     variants, units, params = expand(spec)
@@ -275,7 +285,12 @@ def plan_campaign(document: Any) -> CampaignPlan:
     column_names = set(RESERVED_COLUMNS)
     planned: list[PlannedUnit] = []
     out_spec = None
+    variant_samples: dict[int, int] = {}
     for u in units:
+        if max_samples is not None and len(variant_samples) == len(variants) and u.unit == len(variants):
+            total = sum(variant_samples[x.variant] for x in units)
+            if total > max_samples:
+                raise too_large(total, max_samples)
         v = variants[u.variant]
         sc = scenarios[u.variant]
         sc = sc.model_copy(update={"seed": u.seed,
@@ -293,16 +308,20 @@ def plan_campaign(document: Any) -> CampaignPlan:
             clash = column_names & set(out_spec.names) | {p.name for p in params} & set(out_spec.names)
             if clash:  # pragma: no cover - parameter names are lower case, columns carry units
                 raise invalid_campaign("/sweep", f"parameter names {sorted(clash)} are output columns")
+        variant_samples.setdefault(u.variant, conv.config.n_samples)
         pieces = tuple(unit_pieces(conv.config, spec.output.piece_samples))
         planned.append(PlannedUnit(spec=u, converted=conv, pieces=pieces, params=dict(v.params),
                                    drawn=_truth(u, sc, conv)))
     assert out_spec is not None
+    total = sum(p.n_samples for p in planned)
+    if max_samples is not None and total > max_samples:
+        raise too_large(total, max_samples)
     cols = tuple(ColumnSpec(name=c.name, attr=c.attr, axis=c.axis, scale=c.scale) for c in out_spec.columns)
     return CampaignPlan(spec=spec, document=document, variants=variants,
                         variant_scenarios=[s.model_dump(mode="json") for s in scenarios], units=planned,
                         params=params, columns=cols, column_units={c.name: c.unit for c in out_spec.columns})
 
 
-def parse_campaign(body: bytes | str) -> CampaignPlan:
-    """Raw JSON to a campaign plan, or a ProblemError (400 malformed, 422 invalid)."""
-    return plan_campaign(parse_json(body))
+def parse_campaign(body: bytes | str, *, max_samples: int | None = None) -> CampaignPlan:
+    """Raw JSON to a campaign plan, or a ProblemError (400 malformed, 422 invalid, 413 large)."""
+    return plan_campaign(parse_json(body), max_samples=max_samples)

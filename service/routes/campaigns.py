@@ -65,7 +65,7 @@ async def create_campaign(request: Request, response: Response, state: State) ->
     def plan_and_submit() -> dict[str, Any]:
         from service.campaigns.plan import parse_campaign
 
-        return m.submit(parse_campaign(body))
+        return m.submit(parse_campaign(body, max_samples=state.settings.max_campaign_samples))
 
     doc = await anyio.to_thread.run_sync(plan_and_submit)
     out = resource(doc)
