@@ -80,13 +80,13 @@ async def list_campaigns(state: State) -> CampaignListResponse:
 
 
 @router.get("/{campaign_id}", summary="A campaign's state and progress",
-            responses=problem_responses(404, 503))
+            responses=problem_responses(404, 422, 503))
 async def get_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
     return resource(await anyio.to_thread.run_sync(_manager(state).status, campaign_id))
 
 
 @router.delete("/{campaign_id}", status_code=202, summary="Cancel a campaign (its complete units stay)",
-               responses=problem_responses(404, 503))
+               responses=problem_responses(404, 422, 503))
 async def cancel_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
     return resource(await anyio.to_thread.run_sync(_manager(state).cancel, campaign_id))
 
@@ -97,7 +97,7 @@ async def cancel_campaign(campaign_id: CampaignId, state: State) -> CampaignResp
                         "interrupted).",
             response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}},
-                       **problem_responses(404, 503)})
+                       **problem_responses(404, 422, 503)})
 async def campaign_events(campaign_id: CampaignId, state: State) -> StreamingResponse:
     m = _manager(state)
     first = await anyio.to_thread.run_sync(m.status, campaign_id)  # 404 before the stream starts
