@@ -139,6 +139,13 @@ def test_bad_specs_are_422_at_the_member_of_the_spec(change, pointer, words):
     assert words in p["detail"], p
 
 
+def test_the_example_campaign_plans():
+    doc = (Path(__file__).resolve().parents[1] / "examples" / "campaigns" / "mpu6050-100-units.json").read_text()
+    plan = parse_campaign(doc)
+    assert len(plan.units) == 200 and plan.n_samples == 200 * 600_000  # 100 units x 2 DLPF settings, 1 kHz
+    assert [u.params["dlpf_cfg"] for u in plan.units[:2]] == [3, 6]
+
+
 def test_malformed_spec_is_400():
     with pytest.raises(ProblemError) as e:
         parse_campaign(b"{nope")
@@ -230,6 +237,34 @@ def test_two_workers_equal_the_single_process_run_bit_for_bit(client, tmp_path):
     df = pd.read_parquet(root)
     assert len(df) == 4 * 70_000 and {"unit", "dlpf", "gyro_x_counts"} <= set(df.columns)
     assert not list(Path(root).rglob(".piece-*"))  # every piece was published
+
+
+def test_duckdb_and_polars_read_the_dataset_when_installed(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(spec(unit_seeds={"count": 1})))
+    root = str(tmp_path / "ds")
+    assert run_campaign(plan, root, client=client, campaign_id="rd")["state"] == "complete"
+    readers = 0
+    try:
+        import duckdb
+    except ImportError:
+        pass
+    else:
+        n = duckdb.sql(f"SELECT count(*), count(DISTINCT unit) FROM read_parquet('{root}/**/*.parquet', "
+                       "hive_partitioning=true)").fetchone()
+        assert n == (2 * 70_000, 2)
+        readers += 1
+    try:
+        import polars as pl
+    except ImportError:
+        pass
+    else:
+        df = pl.scan_parquet(f"{root}/**/*.parquet", hive_partitioning=True).collect()
+        assert df.height == 2 * 70_000 and set(df["unit"].unique().to_list()) == {0, 1}
+        readers += 1
+    if not readers:
+        pytest.skip("neither duckdb nor polars is installed")
 
 
 def test_a_file_url_and_float32(client, tmp_path):
