@@ -140,7 +140,7 @@ def test_bad_specs_are_422_at_the_member_of_the_spec(change, pointer, words):
 
 
 def test_the_example_campaign_plans():
-    doc = (Path(__file__).resolve().parents[1] / "examples" / "campaigns" / "mpu6050-100-units.json").read_text()
+    doc = (Path(__file__).resolve().parents[1] / "examples/campaigns/mpu6050-100-units.json").read_text()
     plan = parse_campaign(doc)
     assert len(plan.units) == 200 and plan.n_samples == 200 * 600_000  # 100 units x 2 DLPF settings, 1 kHz
     assert [u.params["dlpf_cfg"] for u in plan.units[:2]] == [3, 6]

@@ -56,8 +56,8 @@ def test_a_campaign_over_the_sample_limit_is_413_before_it_starts(tmp_path):
         r = c.post("/v1/campaigns", content=json.dumps(spec(2)), headers=JSON)  # 2 x 70,000 samples
         assert r.status_code == 413, r.text
         p = r.json()
-        assert (p["type"], p["pointer"], p["n_samples"]) == ("urn:imutwin:problem:campaign-too-large", "/sweep",
-                                                            140_000)
+        assert p["type"] == "urn:imutwin:problem:campaign-too-large"
+        assert (p["pointer"], p["n_samples"]) == ("/sweep", 140_000)
         assert c.get("/v1/campaigns").json() == {"campaigns": []}  # nothing was started
 
 
