@@ -257,8 +257,10 @@ def too_large(n_samples: int, max_samples: int) -> ProblemError:
     return ProblemError(
         413, "campaign-too-large",
         f"the campaign has {n_samples} samples; this server runs at most {max_samples} in one "
-        "campaign (IMUTWIN_MAX_CAMPAIGN_SAMPLES): fewer units, shorter scenarios, or the CLI on your own cluster",
-        [FieldError(detail=f"{n_samples} samples > {max_samples}", pointer="/sweep", code="too_many_samples")],
+        "campaign (IMUTWIN_MAX_CAMPAIGN_SAMPLES): fewer units, shorter scenarios, or the CLI on "
+        "your own cluster",
+        [FieldError(detail=f"{n_samples} samples > {max_samples}", pointer="/sweep",
+                    code="too_many_samples")],
         extra={"n_samples": n_samples, "max_campaign_samples": max_samples})
 
 
