@@ -373,3 +373,25 @@ def test_sim_core_campaign_imports_no_web_code():
     names |= {n.module.split(".")[0] for n in tree if isinstance(n, ast.ImportFrom) and n.module}
     assert names <= {"__future__", "math", "secrets", "time", "collections", "dataclasses", "typing", "numpy",
                      "sim_core", "pyarrow", "fsspec"}, names
+
+
+def test_cli_validate_and_run(tmp_path, capsys):
+    from service.cli import main
+
+    spec_path = tmp_path / "spec.json"
+    spec_path.write_text(json.dumps(spec(unit_seeds={"count": 1}, grid=[])))
+    assert main(["campaign", "validate", str(spec_path)]) == 0
+    facts = json.loads(capsys.readouterr().out)
+    assert (facts["units"], facts["pieces"], facts["samples"]) == (1, 3, 70_000)
+    out = tmp_path / "out"
+    assert main(["campaign", "run", str(spec_path), "--out", str(out), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "units 1/1, pieces 3/3" in err and "campaign complete: 1/1 units" in err
+    assert_dataset_equals_reference(parse_campaign(spec_path.read_text()), str(out))
+    # a folder that holds a campaign is refused before anything runs
+    assert main(["campaign", "run", str(spec_path), "--out", str(out), "--workers", "1"]) == 2
+    assert "already holds a campaign" in capsys.readouterr().err
+    # a bad spec: exit 2 with the pointer into the spec
+    spec_path.write_text(json.dumps(spec(grid=[{"name": "d", "pointer": "/sensor/chip/dlpf_cfg", "values": [9]}])))
+    assert main(["campaign", "validate", str(spec_path)]) == 2
+    assert "/sweep/grid/0/values/0" in capsys.readouterr().err
