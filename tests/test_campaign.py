@@ -392,6 +392,7 @@ def test_cli_validate_and_run(tmp_path, capsys):
     assert main(["campaign", "run", str(spec_path), "--out", str(out), "--workers", "1"]) == 2
     assert "already holds a campaign" in capsys.readouterr().err
     # a bad spec: exit 2 with the pointer into the spec
-    spec_path.write_text(json.dumps(spec(grid=[{"name": "d", "pointer": "/sensor/chip/dlpf_cfg", "values": [9]}])))
+    bad_axis = {"name": "d", "pointer": "/sensor/chip/dlpf_cfg", "values": [9]}
+    spec_path.write_text(json.dumps(spec(grid=[bad_axis])))
     assert main(["campaign", "validate", str(spec_path)]) == 2
     assert "/sweep/grid/0/values/0" in capsys.readouterr().err
