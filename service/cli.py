@@ -7,7 +7,7 @@
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
                     [--plot FILE.png|FILE.svg] [--scenario-out FILE]
-    imutwin campaign run SPEC --out DIR|URL [--scheduler tcp://HOST:8786] [--workers N]
+    imutwin campaign run SPEC --out DIR|URL [--scheduler tcp://HOST:8786] [--workers N] [--resume]
     imutwin campaign validate SPEC
     imutwin presets [--json]
     imutwin openapi [-o FILE]
@@ -308,9 +308,9 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 
     scheduler = args.scheduler if args.scheduler is not None else os.environ.get("IMUTWIN_DASK_SCHEDULER", "")
     try:
-        if CampaignStore(args.out).exists():
-            print(f"imutwin: {args.out} already holds a campaign (_manifest.json); choose another folder",
-                  file=sys.stderr)
+        if CampaignStore(args.out).exists() and not args.resume:
+            print(f"imutwin: {args.out} already holds a campaign (_manifest.json); choose another folder "
+                  "or --resume it", file=sys.stderr)
             return 2
     except (OSError, ValueError, ImportError) as exc:
         print(f"imutwin: --out {args.out}: {exc}", file=sys.stderr)
@@ -335,10 +335,13 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     try:
         with dask_client(scheduler or None, args.workers) as client:
             final = run_campaign(plan, args.out, client=client, campaign_id=secrets.token_hex(6),
-                                 on_status=show)
+                                 on_status=show, resume=args.resume)
     except KeyboardInterrupt:
         print(f"\nimutwin: cancelled; the complete units stay in {args.out}", file=sys.stderr)
         return 130
+    except FileExistsError as exc:  # --resume of a folder that holds another campaign
+        print(f"imutwin: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"\nimutwin: {exc}", file=sys.stderr)
         return 1
@@ -416,6 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
                                         "default: an in-process local cluster)")
     cr.add_argument("--workers", type=int,
                     help="worker processes of the local cluster (default: one per core)")
+    cr.add_argument("--resume", action="store_true",
+                    help="go on with the campaign in --out (same spec): its complete units are kept")
     cr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     cr.set_defaults(func=cmd_campaign_run)
     cv = csub.add_parser("validate", help="check a campaign spec and print its size")

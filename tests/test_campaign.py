@@ -178,6 +178,18 @@ def client():
         yield c
 
 
+def slow_pieces() -> Any:
+    """A piece function that takes 0.3 s longer: time for a cancel to land mid-campaign on any
+    machine (the cancel marker is polled every 0.25 s). Made in a function so that Dask ships
+    it by value (the workers need not import this test module)."""
+    def slow_piece(task: PieceTask, previous: PieceResult | None) -> PieceResult:
+        import time
+
+        time.sleep(0.3)
+        return run_piece(task, previous)
+    return slow_piece
+
+
 def reference_columns(plan: Any, unit: int) -> dict[str, np.ndarray]:
     """The unit computed in this process by sim_core.run, in the dataset's columns."""
     u = plan.units[unit]
@@ -306,7 +318,8 @@ def test_cancel_leaves_no_partial_unit_marked_complete(client, tmp_path):
         if doc["units_done"] >= 1 and not store.cancel_requested():
             store.request_cancel()  # what DELETE does, from any process
 
-    final = run_campaign(plan, root, client=client, campaign_id="cx", on_status=on_status)
+    final = run_campaign(plan, root, client=client, campaign_id="cx", on_status=on_status,
+                         piece_fn=slow_pieces())
     assert final["state"] == "cancelled", final
     assert 1 <= final["units_done"] < 12
     man = store.read_json("_manifest.json")
@@ -322,6 +335,30 @@ def test_cancel_leaves_no_partial_unit_marked_complete(client, tmp_path):
     # cancelled may write a hidden .piece file afterwards; readers skip those)
     assert not list(Path(root).rglob("part-*.parquet")) or all(
         int(p.parent.name.split("=")[1]) in complete for p in Path(root).rglob("part-*.parquet"))
+
+
+def test_a_cancelled_campaign_resumes_to_the_same_dataset(client, tmp_path):
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(SPEC))
+    root = str(tmp_path / "resume")
+    store = CampaignStore(root)
+
+    def cancel_after_one(doc: dict[str, Any]) -> None:
+        if doc["units_done"] >= 1:
+            store.request_cancel()
+
+    first = run_campaign(plan, root, client=client, campaign_id="r1", on_status=cancel_after_one,
+                         piece_fn=slow_pieces())
+    assert first["state"] == "cancelled" and first["units_done"] < 4
+    kept = {p: p.stat().st_mtime_ns for p in Path(root).rglob("part-*.parquet")}
+    again = run_campaign(plan, root, client=client, campaign_id="r2", resume=True)
+    assert again["state"] == "complete" and again["id"] == "r1"  # the same campaign, gone on with
+    assert_dataset_equals_reference(plan, root)
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # complete units were not redone
+    other = parse_campaign(json.dumps(spec(unit_seeds={"count": 1})))
+    with pytest.raises(FileExistsError, match="another campaign"):
+        run_campaign(other, root, client=client, campaign_id="r3", resume=True)
 
 
 def test_a_killed_worker_is_retried_and_the_dataset_is_complete_and_identical(client, tmp_path):

@@ -33,7 +33,7 @@ from service.campaigns.store import HEARTBEAT_S, MANIFEST, STATUS, CampaignStore
 from service.schemas.campaign import CAMPAIGN_VERSION
 from service.schemas.scenario import SCENARIO_VERSION
 from sim_core import MODEL_VERSION
-from sim_core.campaign import PieceResult, PieceTask, publish_unit, run_piece, unit_dir
+from sim_core.campaign import PieceResult, PieceTask, part_path, publish_unit, run_piece, unit_dir
 
 PieceFn = Callable[[PieceTask, PieceResult | None], PieceResult]
 STATUS_EVERY_S = 0.5  # progress is written at most this often (and at every state change)
@@ -181,20 +181,38 @@ def run_campaign(
     on_status: Callable[[dict[str, Any]], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
     piece_fn: PieceFn = run_piece,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Run every unit of ``plan`` into the dataset at ``root`` on the Dask ``client``; the
     final status document. ``on_status`` sees every status written (progress);
-    ``piece_fn`` is the task each piece runs (``run_piece``; a test wraps it)."""
+    ``piece_fn`` is the task each piece runs (``run_piece``; a test wraps it). With
+    ``resume``, a folder holding the same campaign (same spec and model version) goes on
+    where it stopped: units whose every piece is published are kept, the others run again."""
     from distributed import as_completed
 
     so = dict(storage_options or {})
     store = CampaignStore(root, so)
+    done_before: set[int] = set()
     if store.exists(MANIFEST):
-        raise FileExistsError(f"{root} already holds a campaign (_manifest.json); choose another folder")
-    store.write_json(MANIFEST, manifest(plan, campaign_id, root, {}))
+        if not resume:
+            raise FileExistsError(f"{root} already holds a campaign (_manifest.json); choose another folder "
+                                  "(or resume it)")
+        old = store.read_json(MANIFEST) or {}
+        if old.get("spec") != plan.document or old.get("model_version") != MODEL_VERSION:
+            raise FileExistsError(f"{root} holds another campaign (a different spec or model version "
+                                  f"{old.get('model_version')}); it cannot be resumed with this one")
+        campaign_id = str(old.get("campaign", campaign_id))
+        store.clear_cancel()
+        done_before = published_units(plan, root, so)
+    store.write_json(MANIFEST, manifest(plan, campaign_id, root, {u: "complete" for u in done_before}))
     out = plan.spec.output
     progress = Progress(campaign_id=campaign_id, root=root, units_total=len(plan.units),
                         pieces_total=plan.n_pieces, samples_total=plan.n_samples)
+    for kept in sorted(done_before):
+        progress.complete.append(kept)
+        progress.units_done += 1
+        progress.pieces_done += len(plan.units[kept].pieces)
+        progress.samples_done += plan.units[kept].n_samples
     futures: dict[str, Any] = {}  # key -> future, held until its unit is done
     unit_keys: dict[int, list[str]] = {}
     lock = threading.Lock()
@@ -209,6 +227,10 @@ def run_campaign(
     ac = as_completed()
     try:
         for u in plan.units:
+            if u.spec.unit in done_before:
+                continue
+            if resume:  # a unit not published starts again from block 0
+                store.remove_unit(unit_dir(root, u.spec.unit))
             prev = None
             keys = unit_keys[u.spec.unit] = []
             for p, (first, n_blocks) in enumerate(u.pieces):
@@ -278,6 +300,23 @@ def run_campaign(
         store.write_json(MANIFEST, {**manifest(plan, campaign_id, root, status), "state": progress.state})
         writer.write(force=True)
     return progress.document()
+
+
+def published_units(plan: CampaignPlan, root: str, storage_options: Mapping[str, Any]) -> set[int]:
+    """Units all of whose pieces are in the dataset under their published names (the files
+    are the truth: a driver that died between publishing and writing its status loses
+    nothing, one that died mid-publish leaves a unit that runs again)."""
+    import fsspec
+
+    fs, _ = fsspec.core.url_to_fs(root, **storage_options)
+    have = {str(p).rstrip("/") for p in fs.find(fsspec.core.url_to_fs(root, **storage_options)[1])}
+    out = set()
+    for u in plan.units:
+        paths = [fsspec.core.url_to_fs(part_path(root, u.spec.unit, p), **storage_options)[1]
+                 for p in range(len(u.pieces))]
+        if all(p in have for p in paths):
+            out.add(u.spec.unit)
+    return out
 
 
 def _unit_piece(key: str) -> tuple[int, int]:

@@ -66,6 +66,10 @@ class CampaignStore:
         with self.fs.open(self._p(CANCEL), "wb") as f:
             f.write(b"cancel requested\n")
 
+    def clear_cancel(self) -> None:
+        if self.cancel_requested():
+            self.fs.rm(self._p(CANCEL))
+
     def cancel_requested(self) -> bool:
         return self.exists(CANCEL)
 
