@@ -17,8 +17,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.campaigns.plan import Override, expand, param_type, parse_campaign, set_pointer, spec_pointer
+from service.campaigns.plan import (
+    Override,
+    expand,
+    param_type,
+    parse_campaign,
+    set_pointer,
+    spec_pointer,
+    unit_document,
+)
 from service.campaigns.store import CampaignStore
+from service.convert import parse_scenario, scenario_to_config
 from service.problems import ProblemError
 from service.schemas.campaign import CampaignSpec
 from sim_core import MODEL_VERSION
@@ -81,6 +90,18 @@ def test_expand_is_the_product_in_the_documented_order():
                                                                     (10, 0, 3), (10, 1, 0)]
     assert units[-1].unit == 23 and (units[-1].unit_seed, units[-1].seed) == (11, 2)
     assert variants[2].overrides[0].source == "/sweep/cases/1/set/~1temperature"
+
+
+def test_a_unit_document_is_the_scenario_with_its_overrides_and_seeds():
+    s = CampaignSpec.model_validate(SPEC)
+    variants, units, _ = expand(s)
+    doc = unit_document(SCENARIO, variants[units[3].variant], units[3])
+    assert doc == {**SCENARIO, "seed": 7, "sensor": {"chip": {"dlpf_cfg": 6}, "unit_seed": 11}}
+    assert SCENARIO["sensor"] == {"chip": {"dlpf_cfg": 3}}  # not modified
+    # and it simulates as that unit of the plan does
+    plan = parse_campaign(json.dumps(SPEC))
+    conv = scenario_to_config(parse_scenario(json.dumps(doc)))
+    assert conv.config == plan.units[3].converted.config and conv.seed == plan.units[3].converted.seed
 
 
 def test_expand_without_a_sweep_is_the_scenario_itself():
@@ -433,3 +454,20 @@ def test_cli_validate_and_run(tmp_path, capsys):
     spec_path.write_text(json.dumps(spec(grid=[bad_axis])))
     assert main(["campaign", "validate", str(spec_path)]) == 2
     assert "/sweep/grid/0/values/0" in capsys.readouterr().err
+
+
+def test_cli_runs_on_a_scheduler_by_address(client, tmp_path, capsys, monkeypatch):
+    """--scheduler (and IMUTWIN_DASK_SCHEDULER) connect to a running cluster: here the
+    module's LocalCluster, reached over TCP like a remote one."""
+    from service.cli import main
+
+    spec_path = tmp_path / "spec.json"
+    spec_path.write_text(json.dumps(spec(unit_seeds={"count": 1}, grid=[])))
+    address = client.scheduler.address
+    assert address.startswith("tcp://")
+    argv = ["campaign", "run", str(spec_path), "--out", str(tmp_path / "a"), "--scheduler", address]
+    assert main(argv) == 0
+    assert f"on {address}" in capsys.readouterr().err
+    monkeypatch.setenv("IMUTWIN_DASK_SCHEDULER", address)
+    assert main(["campaign", "run", str(spec_path), "--out", str(tmp_path / "b"), "-q"]) == 0
+    assert_dataset_equals_reference(parse_campaign(spec_path.read_text()), str(tmp_path / "b"))

@@ -153,6 +153,30 @@ def expand(spec: CampaignSpec) -> tuple[list[Variant], list[UnitSpec], list[Para
     return variants, units, columns
 
 
+class OverrideError(ValueError):
+    def __init__(self, override: Override, msg: str) -> None:
+        super().__init__(msg)
+        self.override = override
+
+
+def variant_document(scenario: Mapping[str, Any], variant: Variant) -> dict[str, Any]:
+    """The scenario document of ``variant``: the client's scenario with its overrides set
+    (pure). ``OverrideError`` naming the override whose pointer cannot be followed."""
+    doc = dict(scenario)
+    for o in variant.overrides:
+        try:
+            doc = set_pointer(doc, o.pointer, o.value)
+        except ValueError as exc:
+            raise OverrideError(o, str(exc)) from None
+    return doc
+
+
+def unit_document(scenario: Mapping[str, Any], variant: Variant, unit: UnitSpec) -> dict[str, Any]:
+    """The concrete scenario document of one unit (pure): its variant's, with the unit's seeds."""
+    doc = set_pointer(variant_document(scenario, variant), "/seed", unit.seed)
+    return set_pointer(doc, "/sensor/unit_seed", unit.unit_seed)
+
+
 # ------------------------------------------------------------------------ validation
 
 def invalid_campaign(pointer: str, detail: str, code: str = "value_error") -> ProblemError:
@@ -273,13 +297,12 @@ def plan_campaign(document: Any, *, max_samples: int | None = None) -> CampaignP
     variants, units, params = expand(spec)
     scenarios: list[Scenario] = []
     for v in variants:
-        doc = base
-        for o in v.overrides:
-            try:
-                doc = set_pointer(doc, o.pointer, o.value)
-            except ValueError as exc:
-                where = o.source.rsplit("/values/", 1)[0] + "/pointer" if "/grid/" in o.source else o.source
-                raise invalid_campaign(where, f"{o.pointer}: {exc}") from None
+        try:
+            doc = variant_document(base, v)
+        except OverrideError as exc:
+            o = exc.override
+            where = o.source.rsplit("/values/", 1)[0] + "/pointer" if "/grid/" in o.source else o.source
+            raise invalid_campaign(where, f"{o.pointer}: {exc}") from None
         try:
             scenarios.append(validate_scenario(doc))
         except ProblemError as exc:
