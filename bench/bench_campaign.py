@@ -16,12 +16,15 @@ Cases, in one run:
   cluster is started and warmed up before the clock starts: one tiny campaign loads the
   compiled kernels and pyarrow in every worker).
 
-Printed: samples/s of each, the 2-worker / 1-worker ratio (target >= 1.7), each campaign's
-rate per worker / the in-process core rate (target >= 0.8), the floor, and the load average
-before and after (the machine is shared: read the ratios, not the absolute rates).
+Timing: ``--rounds`` interleaved rounds, each measuring every case once (both clusters
+stay up between rounds); ratios are computed per round, the median (min-max) printed, so
+a busy neighbour slows the cases of a round alike. Printed: samples/s of each, the
+2-worker / 1-worker ratio (target >= 1.7), each campaign's rate per worker / the in-process
+core rate (target >= 0.8), the floor, and the load average before and after (the machine
+is shared: read the ratios, not the absolute rates).
 
-Run: ``python bench/bench_campaign.py`` (full size, ~10 min on 2 cores) or
-``python bench/bench_campaign.py --units 8 --duration 120`` (a quick look).
+Run: ``python bench/bench_campaign.py`` (full size, ~10 min on 2 cores per round) or
+``python bench/bench_campaign.py --units 8 --duration 120 --rounds 3`` (a quick look).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import json
 import os
 import platform
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -88,22 +92,23 @@ def warm_up(task: PieceTask) -> int:
     return os.getpid()
 
 
-def campaign_rate(plan: CampaignPlan, warm: CampaignPlan, workers: int, workdir: Path) -> tuple[float, float]:
-    """(samples/s, seconds) of the campaign on a fresh LocalCluster of ``workers`` processes."""
-    u = warm.units[0]
-    task = PieceTask(root=str(workdir / "warm"), unit=0, piece=0, n_pieces=1, config=u.converted.config,
-                     seed=u.converted.seed, first_block=0, n_blocks=1, columns=warm.columns)
-    with dask_client(None, workers) as client:
-        client.run(warm_up, task)
-        run_campaign(warm, str(workdir / f"warm-{workers}"), client=client, campaign_id=f"warm{workers}")
-        out = workdir / f"run-{workers}"
-        t = time.perf_counter()
-        final = run_campaign(plan, str(out), client=client, campaign_id=f"bench{workers}")
-        dt = time.perf_counter() - t
+def timed_campaign(plan: CampaignPlan, client: Any, out: Path, campaign_id: str) -> tuple[float, float]:
+    """(samples/s, seconds) of the campaign on ``client``'s cluster (warmed up already)."""
+    t = time.perf_counter()
+    final = run_campaign(plan, str(out), client=client, campaign_id=campaign_id)
+    dt = time.perf_counter() - t
     if final["state"] != "complete":
-        raise SystemExit(f"the {workers}-worker campaign ended {final['state']}: {final['errors']}")
+        raise SystemExit(f"campaign {campaign_id} ended {final['state']}: {final['errors']}")
     shutil.rmtree(out)
     return plan.n_samples / dt, dt
+
+
+def warm(client: Any, plan: CampaignPlan, workdir: Path, name: str) -> None:
+    u = plan.units[0]
+    task = PieceTask(root=str(workdir / "warm"), unit=0, piece=0, n_pieces=1, config=u.converted.config,
+                     seed=u.converted.seed, first_block=0, n_blocks=1, columns=plan.columns)
+    client.run(warm_up, task)
+    run_campaign(plan, str(workdir / f"warm-{name}"), client=client, campaign_id=f"warm-{name}")
 
 
 def loadavg() -> str:
@@ -115,37 +120,55 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--units", type=int, default=100, help="units in the campaign (default 100)")
     ap.add_argument("--duration", type=float, default=600.0, help="seconds per unit (default 600)")
     ap.add_argument("--core-units", type=int, default=3, help="units run in process for the core rate")
+    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds (default 1)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON line as well")
     args = ap.parse_args(argv)
     plan = parse_campaign(json.dumps(campaign_spec(args.units, args.duration)))
-    warm = parse_campaign(json.dumps({**campaign_spec(2, 40.0), "name": "warm-up"}))
+    warm_plan = parse_campaign(json.dumps({**campaign_spec(4, 40.0), "name": "warm-up"}))
     load0 = loadavg()
-    floor = floor_rate()
-    core = core_rate(plan, min(args.core_units, args.units))
-    with tempfile.TemporaryDirectory(prefix="imutwin-bench-campaign-") as tmp:
-        r1, t1 = campaign_rate(plan, warm, 1, Path(tmp))
-        r2, t2 = campaign_rate(plan, warm, 2, Path(tmp))
+    n_core = min(args.core_units, args.units)
+    rounds: list[dict[str, float]] = []
+    with tempfile.TemporaryDirectory(prefix="imutwin-bench-campaign-") as tmp, \
+            dask_client(None, 1) as one, dask_client(None, 2) as two:
+        work = Path(tmp)
+        warm(one, warm_plan, work, "1")
+        warm(two, warm_plan, work, "2")
+        for i in range(args.rounds):  # interleaved: a busy neighbour slows every case of a round
+            r: dict[str, float] = {"floor": floor_rate(), "core": core_rate(plan, n_core)}
+            r["w1"], r["t1"] = timed_campaign(plan, one, work / f"r{i}-1", f"r{i}w1")
+            r["w2"], r["t2"] = timed_campaign(plan, two, work / f"r{i}-2", f"r{i}w2")
+            rounds.append(r)
     load1 = loadavg()
     print(f"imutwin campaign benchmark: {args.units} units x {args.duration:.0f} s at 1 kHz "
-          f"({plan.n_samples / 1e6:.1f} M samples, {plan.n_pieces} pieces), MPU-6050 DLPF_CFG 3, si float64")
+          f"({plan.n_samples / 1e6:.1f} M samples, {plan.n_pieces} pieces), MPU-6050 DLPF_CFG 3, si float64; "
+          f"{args.rounds} interleaved round(s), median (min-max) over rounds")
     print(f"machine: {platform.node()}, {os.cpu_count()} cores; python {platform.python_version()}; "
           f"load average before {load0}, after {load1}")
-    print(f"{'case':40s} {'M samples/s':>12s} {'seconds':>9s} {'/ floor':>9s}")
-    rows = (("floor: numpy, 6 normals per sample", floor, None),
-            (f"core in process ({min(args.core_units, args.units)} units, run())", core, None),
-            ("campaign, 1 Dask worker", r1, t1), ("campaign, 2 Dask workers", r2, t2))
-    for name, rate, sec in rows:
-        print(f"{name:40s} {rate / 1e6:12.4f} {'' if sec is None else f'{sec:9.1f}':>9s} {rate / floor:9.4f}")
-    scaling = r2 / r1
-    per1, per2 = r1 / core, r2 / 2 / core
-    print(f"target: 2 workers / 1 worker >= 1.7: {'meets' if scaling >= 1.7 else 'BELOW'} ({scaling:.3f})")
-    print(f"target: per worker / core in process >= 0.8: 1 worker {per1:.3f}, 2 workers {per2:.3f} "
-          f"({'meets' if min(per1, per2) >= 0.8 else 'BELOW'})")
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in rounds)
+
+    def ratio(num: str, den: str, k: float = 1.0) -> str:
+        x = [r[num] / k / r[den] for r in rounds]
+        return f"{statistics.median(x):.3f} ({min(x):.3f}-{max(x):.3f})"
+
+    print(f"{'case':40s} {'M samples/s':>12s} {'seconds':>9s} {'/ floor':>22s}")
+    for name, key, sec in (("floor: numpy, 6 normals per sample", "floor", None),
+                           (f"core in process ({n_core} units, run())", "core", None),
+                           ("campaign, 1 Dask worker", "w1", "t1"), ("campaign, 2 Dask workers", "w2", "t2")):
+        secs = "" if sec is None else f"{med(sec):9.1f}"
+        print(f"{name:40s} {med(key) / 1e6:12.4f} {secs:>9s} {ratio(key, 'floor'):>22s}")
+    scaling = statistics.median(r["w2"] / r["w1"] for r in rounds)
+    per1 = statistics.median(r["w1"] / r["core"] for r in rounds)
+    per2 = statistics.median(r["w2"] / 2 / r["core"] for r in rounds)
+    verdict = "meets" if scaling >= 1.7 else "BELOW"
+    print(f"target: 2 workers / 1 worker >= 1.7: {verdict} ({ratio('w2', 'w1')})")
+    print(f"target: per worker / core in process >= 0.8: 1 worker {ratio('w1', 'core')}, "
+          f"2 workers {ratio('w2', 'core', 2.0)} ({'meets' if min(per1, per2) >= 0.8 else 'BELOW'})")
     if args.json:
         print(json.dumps({"units": args.units, "duration_s": args.duration, "samples": plan.n_samples,
-                          "floor": floor, "core": core, "workers_1": r1, "workers_2": r2, "scaling": scaling,
-                          "per_worker_1": per1, "per_worker_2": per2, "load_before": load0,
-                          "load_after": load1}))
+                          "rounds": rounds, "scaling": scaling, "per_worker_1": per1, "per_worker_2": per2,
+                          "load_before": load0, "load_after": load1}))
     return 0
 
 
