@@ -300,6 +300,20 @@ def test_duckdb_and_polars_read_the_dataset_when_installed(client, tmp_path):
         pytest.skip("neither duckdb nor polars is installed")
 
 
+def test_units_are_submitted_in_a_window(client, tmp_path, monkeypatch):
+    """Big campaigns keep only a window of units in the scheduler; a window of one unit
+    still gives every unit, equal to the single-process run."""
+    from service.campaigns import runner
+
+    monkeypatch.setattr(runner, "UNITS_IN_FLIGHT_MIN", 1)
+    monkeypatch.setattr(runner, "UNITS_IN_FLIGHT_PER_THREAD", 0)
+    plan = parse_campaign(json.dumps(SPEC))
+    root = str(tmp_path / "win")
+    final = runner.run_campaign(plan, root, client=client, campaign_id="win")
+    assert final["state"] == "complete" and final["complete_units"] == [0, 1, 2, 3]
+    assert_dataset_equals_reference(plan, root)
+
+
 def test_a_file_url_and_float32(client, tmp_path):
     from service.campaigns.runner import run_campaign
 

@@ -36,6 +36,8 @@ from sim_core import MODEL_VERSION
 from sim_core.campaign import PieceResult, PieceTask, part_path, publish_unit, run_piece, unit_dir
 
 PieceFn = Callable[[PieceTask, PieceResult | None], PieceResult]
+UNITS_IN_FLIGHT_MIN = 16
+UNITS_IN_FLIGHT_PER_THREAD = 4
 STATUS_EVERY_S = 0.5  # progress is written at most this often (and at every state change)
 CANCEL_POLL_S = 0.25
 
@@ -225,31 +227,40 @@ def run_campaign(
     writer = StatusWriter(store, progress, on_status, should_cancel, cancel_all)
     writer.start()
     ac = as_completed()
-    try:
-        for u in plan.units:
-            if u.spec.unit in done_before:
-                continue
-            if resume:  # a unit not published starts again from block 0
-                store.remove_unit(unit_dir(root, u.spec.unit))
-            prev = None
-            keys = unit_keys[u.spec.unit] = []
-            for p, (first, n_blocks) in enumerate(u.pieces):
-                task = PieceTask(root=root, unit=u.spec.unit, piece=p, n_pieces=len(u.pieces),
-                                 config=u.converted.config, seed=u.converted.seed, first_block=first,
-                                 n_blocks=n_blocks, columns=plan.columns, params=tuple(plan.params),
-                                 values=u.params, dtype=out.dtype, compression=out.compression,
-                                 storage_options=so)
-                key = f"campaign-{campaign_id}-unit-{u.spec.unit}-piece-{p}"
-                fut = client.submit(piece_fn, task, prev, key=key, pure=False)
-                with lock:
-                    futures[key] = fut
-                keys.append(key)
-                ac.add(fut)
-                prev = fut
-            if writer.cancelled.is_set():
-                break
+    todo = iter([u for u in plan.units if u.spec.unit not in done_before])
+    submitted: set[int] = set()
+    # units in flight at once: enough to keep every worker busy with whole chains, few enough
+    # that a 100,000-unit campaign does not put every task (and its config) in the scheduler
+    window = max(UNITS_IN_FLIGHT_MIN, UNITS_IN_FLIGHT_PER_THREAD * sum(client.nthreads().values()))
+
+    def submit_next() -> None:
         if writer.cancelled.is_set():
-            cancel_all()
+            return
+        u = next(todo, None)
+        if u is None:
+            return
+        submitted.add(u.spec.unit)
+        if resume:  # a unit not published starts again from block 0
+            store.remove_unit(unit_dir(root, u.spec.unit))
+        prev = None
+        keys = unit_keys[u.spec.unit] = []
+        for p, (first, n_blocks) in enumerate(u.pieces):
+            task = PieceTask(root=root, unit=u.spec.unit, piece=p, n_pieces=len(u.pieces),
+                             config=u.converted.config, seed=u.converted.seed, first_block=first,
+                             n_blocks=n_blocks, columns=plan.columns, params=tuple(plan.params),
+                             values=u.params, dtype=out.dtype, compression=out.compression,
+                             storage_options=so)
+            key = f"campaign-{campaign_id}-unit-{u.spec.unit}-piece-{p}"
+            fut = client.submit(piece_fn, task, prev, key=key, pure=False)
+            with lock:
+                futures[key] = fut
+            keys.append(key)
+            ac.add(fut)
+            prev = fut
+
+    try:
+        for _ in range(window):
+            submit_next()
         for fut in ac:
             if fut.status == "cancelled" or writer.cancelled.is_set():
                 continue
@@ -261,6 +272,7 @@ def run_campaign(
                 progress.errors.append({"unit": unit, "piece": piece, "detail": _error_text(fut.exception())})
                 client.cancel([futures[k] for k in unit_keys[unit]])
                 writer.write(force=True)
+                submit_next()
                 continue
             res: PieceResult = fut.result()
             progress.pieces_done += 1
@@ -273,6 +285,7 @@ def run_campaign(
                     for k in unit_keys.pop(unit):
                         futures.pop(k, None)
                 writer.write(force=True)
+                submit_next()
             else:
                 writer.write()
     except KeyboardInterrupt:
@@ -286,9 +299,8 @@ def run_campaign(
         if writer.cancelled.is_set():
             cancel_all()
         done = set(progress.complete)
-        for u in plan.units:
-            if u.spec.unit not in done:
-                store.remove_unit(unit_dir(root, u.spec.unit))
+        for unit in sorted(submitted - done):
+            store.remove_unit(unit_dir(root, unit))
         failed = set(progress.failed)
         status = {u.spec.unit: "complete" if u.spec.unit in done else
                   "failed" if u.spec.unit in failed else "cancelled" for u in plan.units}
