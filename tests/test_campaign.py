@@ -485,3 +485,26 @@ def test_cli_runs_on_a_scheduler_by_address(client, tmp_path, capsys, monkeypatc
     monkeypatch.setenv("IMUTWIN_DASK_SCHEDULER", address)
     assert main(["campaign", "run", str(spec_path), "--out", str(tmp_path / "b"), "-q"]) == 0
     assert_dataset_equals_reference(parse_campaign(spec_path.read_text()), str(tmp_path / "b"))
+
+
+def test_workers_import_no_web_code(client, tmp_path):
+    """After running pieces, a worker process has loaded sim_core and no service, FastAPI,
+    Starlette or pydantic module: the task code and its configs are sim_core's alone."""
+    from service.campaigns.runner import run_campaign
+
+    plan = parse_campaign(json.dumps(spec(unit_seeds={"count": 1})))
+    assert run_campaign(plan, str(tmp_path / "w"), client=client, campaign_id="imp")["state"] == "complete"
+
+    def web_modules() -> list[str]:
+        import sys
+
+        return sorted(m for m in sys.modules
+                      if m.split(".")[0] in {"service", "fastapi", "starlette", "pydantic", "uvicorn"})
+
+    def has_sim_core() -> bool:
+        import sys
+
+        return "sim_core.campaign" in sys.modules
+
+    assert any(client.run(has_sim_core).values())  # the pieces ran here
+    assert all(mods == [] for mods in client.run(web_modules).values()), client.run(web_modules)
