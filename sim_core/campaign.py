@@ -26,11 +26,15 @@ same name.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
+import os
 import secrets
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any, Literal
 
 import numpy as np
@@ -140,9 +144,36 @@ def _arrow_table(task: PieceTask, blocks: list[Any]) -> Any:
     return pa.table(arrays)
 
 
+# glibc mallopt parameters, and the values its adaptive mmap threshold grows to on 64-bit
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_MAX = 32 << 20  # DEFAULT_MMAP_THRESHOLD_MAX
+
+
+@cache
+def heap_for_blocks() -> bool:
+    """Let this process keep block-sized arrays in its heap (once per process; glibc only).
+
+    Dask's nanny starts every worker with ``MALLOC_TRIM_THRESHOLD_=65536``, and setting any
+    threshold turns glibc's adaptive mmap threshold off: every array of 128 KiB or more (each
+    block's) is then mmap'd, zero-filled by page faults and unmapped again, which made the
+    core 40 % slower (1.73 -> 1.03 M samples/s, bench/bench_campaign.py's unit in one
+    process). This sets the thresholds the adaptive rule would reach: arrays up to 32 MiB
+    come from the heap, and its top is trimmed past 64 MiB free. True if it was applied."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ and "MALLOC_MMAP_THRESHOLD_" not in os.environ:
+        return False  # glibc adapts by itself
+    name = ctypes.util.find_library("c")
+    mallopt = getattr(ctypes.CDLL(name), "mallopt", None) if name else None
+    if mallopt is None:  # pragma: no cover - not glibc
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)
+                and mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX))
+
+
 def run_piece(task: PieceTask, previous: PieceResult | None) -> PieceResult:
     """Compute the piece's blocks (from ``previous.checkpoint``; the first piece starts the
     run) and write them to ``hidden_piece_path``. Same inputs, same file: safe to retry."""
+    heap_for_blocks()
     t0 = time.perf_counter()
     if (previous is None) != (task.piece == 0):
         raise ValueError(f"piece {task.piece} of unit {task.unit}: the first piece starts the run, "

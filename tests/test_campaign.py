@@ -443,8 +443,8 @@ def test_sim_core_campaign_imports_no_web_code():
     tree = list(ast.walk(ast.parse(src)))
     names = {a.name.split(".")[0] for n in tree if isinstance(n, ast.Import) for a in n.names}
     names |= {n.module.split(".")[0] for n in tree if isinstance(n, ast.ImportFrom) and n.module}
-    assert names <= {"__future__", "math", "secrets", "time", "collections", "dataclasses", "typing", "numpy",
-                     "sim_core", "pyarrow", "fsspec"}, names
+    assert names <= {"__future__", "ctypes", "math", "os", "secrets", "time", "collections", "dataclasses",
+                     "functools", "typing", "numpy", "sim_core", "pyarrow", "fsspec"}, names
 
 
 def test_cli_validate_and_run(tmp_path, capsys):
@@ -485,6 +485,17 @@ def test_cli_runs_on_a_scheduler_by_address(client, tmp_path, capsys, monkeypatc
     monkeypatch.setenv("IMUTWIN_DASK_SCHEDULER", address)
     assert main(["campaign", "run", str(spec_path), "--out", str(tmp_path / "b"), "-q"]) == 0
     assert_dataset_equals_reference(parse_campaign(spec_path.read_text()), str(tmp_path / "b"))
+
+
+def test_workers_keep_block_arrays_in_their_heap(client):
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in every worker (glibc then mmaps every block
+    array afresh, 40 % slower); a piece sets the thresholds back (sim_core.campaign)."""
+    from sim_core.campaign import heap_for_blocks
+
+    envs = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    if not any(envs.values()):
+        pytest.skip("this Dask does not set MALLOC_TRIM_THRESHOLD_ in its workers")
+    assert all(client.run(heap_for_blocks).values())
 
 
 def test_workers_import_no_web_code(client, tmp_path):
