@@ -3,8 +3,8 @@
 The campaign: ``--units`` MPU-6050 units (unit seeds 0..N-1: each one a different draw from
 the preset's tolerances) of ``--duration`` seconds at 1 kHz (DLPF_CFG 3: gyro 1 kHz inside,
 the datasheet's 44 Hz filter), rotating in three planes, columns ``si`` in float64, written
-as a Parquet dataset (zstd) to a temporary folder (deleted after each run). Default: the
-issue's size, 100 units x 600 s (60 M samples).
+as a Parquet dataset (``--compression``, default zstd) to a temporary folder (deleted after
+each run). Default: the issue's size, 100 units x 600 s (60 M samples).
 
 Cases, in one run:
 
@@ -50,7 +50,7 @@ from sim_core.campaign import PieceTask, run_piece
 from sim_core.simulation import run
 
 
-def campaign_spec(units: int, duration_s: float) -> dict[str, Any]:
+def campaign_spec(units: int, duration_s: float, compression: str = "zstd") -> dict[str, Any]:
     def sine(amplitude_deg: float, f_hz: float) -> dict[str, Any]:
         return {"segments": [{"type": "sinusoid", "amplitude_deg": amplitude_deg, "frequency_hz": f_hz,
                               "duration_s": duration_s}]}
@@ -63,7 +63,7 @@ def campaign_spec(units: int, duration_s: float) -> dict[str, Any]:
                      "temperature": {"type": "warmup", "ambient_degc": 25.0, "rise_degc": 10.0,
                                      "tau_s": 300.0}},
         "sweep": {"unit_seeds": {"count": units}},
-        "output": {"dtype": "float64"},
+        "output": {"dtype": "float64", "compression": compression},
     }
 
 
@@ -120,10 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--units", type=int, default=100, help="units in the campaign (default 100)")
     ap.add_argument("--duration", type=float, default=600.0, help="seconds per unit (default 600)")
     ap.add_argument("--core-units", type=int, default=3, help="units run in process for the core rate")
+    ap.add_argument("--compression", choices=("zstd", "snappy", "gzip", "none"), default="zstd",
+                    help="the dataset's compression (default zstd, the spec's default; none: fastest)")
     ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds (default 1)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON line as well")
     args = ap.parse_args(argv)
-    plan = parse_campaign(json.dumps(campaign_spec(args.units, args.duration)))
+    plan = parse_campaign(json.dumps(campaign_spec(args.units, args.duration, args.compression)))
     warm_plan = parse_campaign(json.dumps({**campaign_spec(4, 40.0), "name": "warm-up"}))
     load0 = loadavg()
     n_core = min(args.core_units, args.units)
@@ -140,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
             rounds.append(r)
     load1 = loadavg()
     print(f"imutwin campaign benchmark: {args.units} units x {args.duration:.0f} s at 1 kHz "
-          f"({plan.n_samples / 1e6:.1f} M samples, {plan.n_pieces} pieces), MPU-6050 DLPF_CFG 3, si float64; "
+          f"({plan.n_samples / 1e6:.1f} M samples, {plan.n_pieces} pieces), MPU-6050 DLPF_CFG 3, si float64, "
+          f"{args.compression}; "
           f"{args.rounds} interleaved round(s), median (min-max) over rounds")
     print(f"machine: {platform.node()}, {os.cpu_count()} cores; python {platform.python_version()}; "
           f"load average before {load0}, after {load1}")

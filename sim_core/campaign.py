@@ -194,13 +194,27 @@ def run_piece(task: PieceTask, previous: PieceResult | None) -> PieceResult:
         raise ValueError(f"piece {task.piece} of unit {task.unit} has no samples")
     table = _arrow_table(task, blocks)
     path = hidden_piece_path(task.root, task.unit, task.piece)
-    write_table(table, path, compression=task.compression, storage_options=task.storage_options)
+    write_table(table, path, compression=task.compression, storage_options=task.storage_options,
+                params=tuple(p.name for p in task.params))
     last = task.piece == task.n_pieces - 1
     return PieceResult(unit=task.unit, piece=task.piece, rows=table.num_rows, path=path,
                        checkpoint=None if last else sim.checkpoint(), seconds=time.perf_counter() - t0)
 
 
-def write_table(table: Any, path: str, *, compression: str, storage_options: Mapping[str, Any]) -> None:
+def dictionary_columns(names: list[str], compression: str, params: tuple[str, ...]) -> list[str]:
+    """The columns written with dictionary pages. The sweep's constants always (one entry per
+    file); with compression, the quantised sensor columns too (a chip's outputs take few
+    distinct values: 13.8 against 25 bytes per row with zstd), never the monotonic sample
+    index and times (they fall back to plain after the work). ``none`` means fastest: plain
+    floats, 0.08x the compute time to write against 0.35x for zstd with dictionaries (a
+    262,144-sample piece of bench/bench_campaign.py)."""
+    if compression == "none":
+        return [n for n in names if n in params]
+    return [n for n in names if n not in ("sample", "t_s", "t_true_s")]
+
+
+def write_table(table: Any, path: str, *, compression: str, storage_options: Mapping[str, Any],
+                params: tuple[str, ...] = ()) -> None:
     """Write ``table`` as Parquet at ``path`` through a temporary name and a rename, so a
     file under ``path`` is always whole (a killed writer leaves only a ``.tmp-*`` name)."""
     import fsspec
@@ -210,12 +224,9 @@ def write_table(table: Any, path: str, *, compression: str, storage_options: Map
     parent = p.rsplit("/", 1)[0]
     fs.makedirs(parent, exist_ok=True)
     tmp = f"{parent}/.tmp-{secrets.token_hex(6)}-{p.rsplit('/', 1)[1]}"
-    # dictionary pages pay off for the quantised sensor columns and the constant sweep ones, not
-    # for the monotonic sample index and times (they would fall back to plain after the work)
-    monotonic = {"sample", "t_s", "t_true_s"}
     with fs.open(tmp, "wb") as f:
         pq.write_table(table, f, compression=compression,
-                       use_dictionary=[c for c in table.column_names if c not in monotonic])
+                       use_dictionary=dictionary_columns(table.column_names, compression, params))
     fs.mv(tmp, p)
 
 

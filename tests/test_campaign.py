@@ -31,7 +31,7 @@ from service.convert import parse_scenario, scenario_to_config
 from service.problems import ProblemError
 from service.schemas.campaign import CampaignSpec
 from sim_core import MODEL_VERSION
-from sim_core.campaign import PieceResult, PieceTask, piece_ranges, run_piece
+from sim_core.campaign import PieceResult, PieceTask, dictionary_columns, piece_ranges, run_piece
 from sim_core.presets import load_preset
 from sim_core.simulation import SampleBlock, Simulation, block_column, run
 
@@ -120,6 +120,12 @@ def test_piece_ranges_cover_every_block_once_in_whole_blocks():
         assert (r[-1][0] + r[-1][1]) * block >= n > r[-1][0] * block  # the last block holds the end
     assert piece_ranges(70_000, 32768, 32768) == [(0, 1), (1, 1), (2, 1)]
     assert piece_ranges(10**6, 4096, 50_000) == [(b, min(12, 245 - b)) for b in range(0, 245, 12)]
+
+
+def test_dictionary_pages_where_they_pay():
+    names = ["sample", "t_s", "gyro_x_rad_s", "case", "dlpf"]
+    assert dictionary_columns(names, "zstd", ("case", "dlpf")) == ["gyro_x_rad_s", "case", "dlpf"]
+    assert dictionary_columns(names, "none", ("case", "dlpf")) == ["case", "dlpf"]  # none: fastest
 
 
 def test_spec_pointer_names_the_override_that_made_the_difference():
@@ -314,11 +320,12 @@ def test_units_are_submitted_in_a_window(client, tmp_path, monkeypatch):
     assert_dataset_equals_reference(plan, root)
 
 
-def test_a_file_url_and_float32(client, tmp_path):
+def test_a_file_url_float32_and_no_compression(client, tmp_path):
     from service.campaigns.runner import run_campaign
 
     plan = parse_campaign(json.dumps({**spec(unit_seeds={"count": 1}, grid=[]),
-                                      "output": {"dtype": "float32", "piece_samples": 40_000}}))
+                                      "output": {"dtype": "float32", "piece_samples": 40_000,
+                                                 "compression": "none"}}))
     root = (tmp_path / "f32").as_uri()
     assert run_campaign(plan, root, client=client, campaign_id="f32")["state"] == "complete"
     t = read_units(root)[0]
