@@ -46,7 +46,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_core.py
 	$(PY) bench/bench_service.py
 
-# Monte Carlo campaign on Dask (issue 10): 100 units x 600 s, 1 and 2 workers, ~10 min on 2 cores
+# Monte Carlo campaign on Dask (issue 10): 100 units x 600 s, 1 and 2 workers, ~3 min on 2 cores
 .PHONY: bench-campaign
 bench-campaign: $(STAMP)
 	$(PY) bench/bench_campaign.py

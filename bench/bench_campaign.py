@@ -23,7 +23,7 @@ a busy neighbour slows the cases of a round alike. Printed: samples/s of each, t
 core rate (target >= 0.8), the floor, and the load average before and after (the machine
 is shared: read the ratios, not the absolute rates).
 
-Run: ``python bench/bench_campaign.py`` (full size, ~10 min on 2 cores per round) or
+Run: ``python bench/bench_campaign.py`` (full size: ~3 min per round on 2 quiet cores) or
 ``python bench/bench_campaign.py --units 8 --duration 120 --rounds 3`` (a quick look).
 """
 

@@ -44,6 +44,7 @@ class CampaignManager:
         self.settings = settings
         self.root = settings.campaign_dir.rstrip("/")
         self._lock = threading.Lock()
+        self._client_lock = threading.Lock()
         self._client: Any = None
         self._client_stack = contextlib.ExitStack()
         self._threads: dict[str, threading.Thread] = {}
@@ -150,7 +151,7 @@ class CampaignManager:
         return doc
 
     def _dask(self) -> Any:
-        with self._lock:
+        with self._client_lock:  # not self._lock: starting a LocalCluster takes seconds
             if self._client is None:
                 from service.campaigns.runner import dask_client
 
@@ -206,6 +207,6 @@ class CampaignManager:
         deadline = time.monotonic() + within_s
         for t in threads:
             t.join(max(0.0, deadline - time.monotonic()))
-        with self._lock:
+        with self._client_lock:
             stack, self._client_stack, self._client = self._client_stack, contextlib.ExitStack(), None
         stack.close()
