@@ -47,6 +47,11 @@ bench: $(STAMP)
 	$(PY) bench/bench_service.py
 	$(PY) bench/bench_workers.py
 
+# Monte Carlo campaign on Dask (issue 10): 100 units x 600 s, 1 and 2 workers, ~3 min on 2 cores
+.PHONY: bench-campaign
+bench-campaign: $(STAMP)
+	$(PY) bench/bench_campaign.py
+
 openapi: $(STAMP)
 	$(VENV)/bin/imutwin openapi -o openapi/openapi.json
 

@@ -23,6 +23,7 @@ from service.auth import ApiKeyMiddleware, ApiKeys, cors_options, redact_keys_in
 from service.metrics import CLIENT_CLOSED, MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
 from service.routes import (
+    campaigns,
     dashboard,
     devices,
     docs,
@@ -33,6 +34,7 @@ from service.routes import (
     simulations,
     streams,
 )
+from service.schemas.campaign import CampaignSpec
 from service.schemas.responses import ProblemResponse, SimulationJsonResponse
 from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
@@ -86,7 +88,20 @@ async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
     if exc.status_code == 404 and detail == "Not Found":
         detail = f"no resource at {request.url.path}"
-    return _problem(ProblemError(exc.status_code, kind, detail, headers=dict(exc.headers or {})), request)
+    headers = dict(exc.headers or {})
+    if exc.status_code == 405:  # Starlette's Allow names the first route of the path only
+        headers["Allow"] = ", ".join(allowed_methods(request))
+    return _problem(ProblemError(exc.status_code, kind, detail, headers=headers), request)
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at the request's path (a path may have a route per method)."""
+    methods: set[str] = set()
+    for route in request.app.routes:
+        regex, route_methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
+        if regex is not None and route_methods and regex.match(request.url.path):
+            methods |= set(route_methods)
+    return sorted(methods)
 
 
 async def _on_client_disconnect(request: Request, exc: Exception) -> Response:
@@ -110,7 +125,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
         return app.openapi_schema
     schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
     comps = schema.setdefault("components", {}).setdefault("schemas", {})
-    for model in (Scenario, ProblemResponse, SimulationJsonResponse):
+    for model in (Scenario, CampaignSpec, ProblemResponse, SimulationJsonResponse):
         js = model.model_json_schema(ref_template="#/components/schemas/{model}")
         for name, sub in js.pop("$defs", {}).items():
             if name in comps and comps[name] != sub:  # pragma: no cover - guarded by a test
@@ -149,6 +164,7 @@ def create_app(settings: Settings | None = None, *, run_dir: Path | None = None)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
+        state.campaigns.open()
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:
@@ -156,6 +172,8 @@ def create_app(settings: Settings | None = None, *, run_dir: Path | None = None)
         finally:  # a server that shuts the app down without drain() first: sessions still end
             state.ready = False
             going_away.begin()
+            # this process's campaigns are cancelled (their complete units stay), its cluster closed
+            await anyio.to_thread.run_sync(state.campaigns.close)
 
     # docs_url/redoc_url off: FastAPI's pages load Swagger UI from a CDN; routes/docs.py serves ours
     app = FastAPI(title="imutwin", version=MODEL_VERSION, description=DESCRIPTION, lifespan=lifespan,
@@ -164,7 +182,7 @@ def create_app(settings: Settings | None = None, *, run_dir: Path | None = None)
     app.state.stream_engine = StreamEngine(state.metrics)  # WebSocket streams' shared generator
     app.state.going_away = going_away  # WebSocket sessions end when the app shuts down
     for r in (simulations.router, scenarios.router, presets.router, health.router, streams.router,
-              devices.router, dashboard.router, recordings.router, docs.router):
+              devices.router, dashboard.router, recordings.router, docs.router, campaigns.router):
         app.include_router(r)
     app.add_exception_handler(ProblemError, _on_problem)
     app.add_exception_handler(RequestValidationError, _on_request_validation)
@@ -178,7 +196,8 @@ def create_app(settings: Settings | None = None, *, run_dir: Path | None = None)
         redact_keys_in_logs()  # ?api_key= must not end up in uvicorn's log lines
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, **cors_options(settings.cors_origins),
-                           allow_methods=["GET", "POST"], allow_headers=["*"], expose_headers=EXPOSED_HEADERS)
+                           allow_methods=["GET", "POST", "DELETE"], allow_headers=["*"],
+                           expose_headers=EXPOSED_HEADERS)
     app.add_middleware(MetricsMiddleware, metrics=state.metrics)
 
     def openapi() -> dict[str, Any]:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from starlette.requests import HTTPConnection
 
+from service.campaigns.manager import CampaignManager
 from service.limits import BatchGate, SlotLimiter
 from service.memory import IdleTrimmer
 from service.metrics import Metrics
@@ -30,6 +31,7 @@ class ServiceState:
     devices: SlotLimiter = field(init=False)
     batches: BatchGate = field(init=False)
     trimmer: IdleTrimmer = field(init=False)
+    campaigns: CampaignManager = field(init=False)
 
     def __post_init__(self) -> None:
         s, run = self.settings, self.run_dir
@@ -41,6 +43,7 @@ class ServiceState:
         self.trimmer = IdleTrimmer()
         self.batches = BatchGate(s.max_concurrent_batches, s.batch_queue_s, self.metrics.active_batches,
                                  on_idle=self.trimmer.idle)
+        self.campaigns = CampaignManager(s)
 
 
 def get_state(conn: HTTPConnection) -> ServiceState:
