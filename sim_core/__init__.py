@@ -2,7 +2,7 @@
 
 No web code lives here: sim_core imports only the standard library, numpy, scipy and numba
 (the compiled kernels, docs/adr/0004-compiled-kernels.md); ``sim_core.campaign`` (the Dask
-workers' side of a campaign, docs/adr/0005-campaigns-on-dask.md) also imports pyarrow and
+workers' side of a campaign, docs/adr/0006-campaigns-on-dask.md) also imports pyarrow and
 fsspec, when it writes a piece.
 """
 

@@ -10,7 +10,7 @@ next piece. So a unit's pieces form a chain (the state of the noise, the filters
 motion runs across blocks: docs/adr/0001-blocks-and-randomness.md) and pieces of different
 units run side by side; the output is bit for bit the single-process run, because every
 block is computed by the same code from the same state and the same keys
-(docs/adr/0005-campaigns-on-dask.md).
+(docs/adr/0006-campaigns-on-dask.md).
 
 This module is what Dask workers import: sim_core, numpy, and pyarrow and fsspec (the
 ``campaign`` extra, imported when a piece is written, so that importing sim_core never

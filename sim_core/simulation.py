@@ -273,7 +273,7 @@ class Checkpoint:
     """Everything a :class:`Simulation` carries from one generation block to the next, taken
     at a block boundary: a Simulation of the same config and seed started from it computes
     the following blocks exactly as the original would (same block index, so the same random
-    keys, times and states; docs/adr/0005-campaigns-on-dask.md). Picklable (numpy arrays,
+    keys, times and states; docs/adr/0006-campaigns-on-dask.md). Picklable (numpy arrays,
     tuples, plain numbers), so it can travel between processes."""
 
     block_index: int

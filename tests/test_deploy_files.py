@@ -40,11 +40,6 @@ COMPOSE_SCHEMA = DEPLOY / "schema" / "compose-spec.json"
 # the newest kubernetes-validate 1.37 bundles: the manifests must be valid for both.
 K8S_VERSIONS = ("1.32", "1.37")
 
-# Settings the other slices of issue 10 are adding now (W: IMUTWIN_WORKERS; C: IMUTWIN_DASK_SCHEDULER,
-# IMUTWIN_CAMPAIGN_DIR), named in deploy/ before service/settings.py has them. The lead removes this
-# constant (and its two uses below) after merging: from then on they are checked like every other.
-PENDING_SETTINGS = frozenset({"IMUTWIN_WORKERS", "IMUTWIN_DASK_SCHEDULER", "IMUTWIN_CAMPAIGN_DIR"})
-
 KNOWN_SETTINGS = frozenset(ENV_PREFIX + name.upper() for name in Settings.model_fields)
 IMUTWIN_IMAGE = "imutwin"  # the image name the manifests use (kustomization.yaml `images` rewrites it)
 
@@ -133,7 +128,7 @@ def _compose_settings() -> dict[str, str]:
 def _settings(env: dict[str, str]) -> Settings:
     """The Settings these variables make (a bad value fails here, naming the setting)."""
     fields = {k.removeprefix(ENV_PREFIX).lower(): v for k, v in env.items()
-              if k.startswith(ENV_PREFIX) and k not in PENDING_SETTINGS - KNOWN_SETTINGS}
+              if k.startswith(ENV_PREFIX)}
     return Settings(**fields)
 
 
@@ -249,13 +244,13 @@ def test_every_imutwin_variable_named_in_deploy_files_is_a_setting():
              for m in re.findall(r"\bIMUTWIN_[A-Z0-9_]*[A-Z0-9]\b", text)}
     assert {m for _, m in named} >= {"IMUTWIN_API_KEYS_FILE", "IMUTWIN_SHUTDOWN_GRACE_S"}
     unknown = sorted((where, m) for where, m in named
-                     if m not in KNOWN_SETTINGS and m not in PENDING_SETTINGS)
+                     if m not in KNOWN_SETTINGS)
     assert not unknown, f"not a Settings field: {unknown}"
 
 
 def test_the_settings_the_deploy_files_set_are_valid_values():
     for env in (_k8s_settings(), _compose_settings()):
-        assert set(env) <= KNOWN_SETTINGS | PENDING_SETTINGS
+        assert set(env) <= KNOWN_SETTINGS
         _settings(env)  # a pydantic ValidationError names the bad one
         assert env.get("IMUTWIN_WORKERS", "1").isdigit() and int(env.get("IMUTWIN_WORKERS", "1")) >= 1
 

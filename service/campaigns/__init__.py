@@ -1,5 +1,5 @@
 """Monte Carlo campaigns: a scenario plus a sweep, run on Dask distributed (docs/api.md,
-"Campaigns"; docs/adr/0005-campaigns-on-dask.md).
+"Campaigns"; docs/adr/0006-campaigns-on-dask.md).
 
 ``plan``: the spec -> units (validated, converted); ``store``: the campaign's files
 (manifest, status, cancel marker) in its output folder; ``runner``: the Dask side

@@ -1,4 +1,4 @@
-"""Running a campaign plan on Dask distributed (docs/adr/0005-campaigns-on-dask.md).
+"""Running a campaign plan on Dask distributed (docs/adr/0006-campaigns-on-dask.md).
 
 The driver (this module: the CLI process, or a thread of the service worker that accepted
 the campaign) submits one task per piece, :func:`sim_core.campaign.run_piece`; a unit's
