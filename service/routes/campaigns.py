@@ -51,7 +51,7 @@ def _manager(state: ServiceState) -> CampaignManager:
     return state.campaigns
 
 
-@router.post("", status_code=202, summary="Start a campaign",
+@router.post("", status_code=202, operation_id="createCampaign", summary="Start a campaign",
              responses={202: {"description": "Accepted: the campaign resource (Location: its URL)"},
                         **problem_responses(400, 413, 415, 422, 429, 503)},
              openapi_extra=SPEC_BODY)
@@ -73,25 +73,27 @@ async def create_campaign(request: Request, response: Response, state: State) ->
     return out
 
 
-@router.get("", summary="List the campaigns", responses=problem_responses(503))
+@router.get("", operation_id="listCampaigns", summary="List the campaigns", responses=problem_responses(503))
 async def list_campaigns(state: State) -> CampaignListResponse:
     docs = await anyio.to_thread.run_sync(_manager(state).list)
     return CampaignListResponse(campaigns=[resource(d) for d in docs])
 
 
-@router.get("/{campaign_id}", summary="A campaign's state and progress",
+@router.get("/{campaign_id}", operation_id="getCampaign", summary="A campaign's state and progress",
             responses=problem_responses(404, 422, 503))
 async def get_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
     return resource(await anyio.to_thread.run_sync(_manager(state).status, campaign_id))
 
 
-@router.delete("/{campaign_id}", status_code=202, summary="Cancel a campaign (its complete units stay)",
+@router.delete("/{campaign_id}", status_code=202, operation_id="cancelCampaign",
+               summary="Cancel a campaign (its complete units stay)",
                responses=problem_responses(404, 422, 503))
 async def cancel_campaign(campaign_id: CampaignId, state: State) -> CampaignResponse:
     return resource(await anyio.to_thread.run_sync(_manager(state).cancel, campaign_id))
 
 
-@router.get("/{campaign_id}/events", summary="Progress as server-sent events",
+@router.get("/{campaign_id}/events", operation_id="getCampaignEvents",
+            summary="Progress as server-sent events",
             description="`event: status` with the campaign resource as `data`, each time it changes; the "
                         "stream ends after the campaign's last state (complete, cancelled, failed, "
                         "interrupted).",

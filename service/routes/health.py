@@ -18,12 +18,13 @@ router = APIRouter(tags=["health"])
 State = Annotated[ServiceState, Depends(get_state)]
 
 
-@router.get("/healthz", summary="Liveness: the process serves")
+@router.get("/healthz", operation_id="getHealth", summary="Liveness: the process serves")
 def healthz() -> HealthResponse:
     return HealthResponse(status="ok")
 
 
-@router.get("/readyz", summary="Readiness: started and not shutting down", responses=problem_responses(503))
+@router.get("/readyz", operation_id="getReadiness", summary="Readiness: started and not shutting down",
+            responses=problem_responses(503))
 def readyz(state: State) -> ReadyResponse:
     if not state.ready:
         raise ProblemError(503, "not-ready", "the service is starting or shutting down",
@@ -31,7 +32,7 @@ def readyz(state: State) -> ReadyResponse:
     return ReadyResponse(status="ready", model_version=MODEL_VERSION)
 
 
-@router.get("/metrics", summary="Prometheus metrics (text exposition 0.0.4)",
+@router.get("/metrics", operation_id="getMetrics", summary="Prometheus metrics (text exposition 0.0.4)",
             response_class=PlainTextResponse,
             responses={200: {"content": {CONTENT_TYPE: {"schema": {"type": "string"}}}}})
 def metrics(state: State) -> PlainTextResponse:

@@ -12,7 +12,7 @@ from sim_core.presets import load_preset, preset_names
 router = APIRouter(prefix="/v1/presets", tags=["presets"])
 
 
-@router.get("", summary="List the sensor presets")
+@router.get("", operation_id="listPresets", summary="List the sensor presets")
 def list_presets() -> PresetListResponse:
     items = []
     for name in preset_names():
@@ -21,7 +21,7 @@ def list_presets() -> PresetListResponse:
     return PresetListResponse(presets=items)
 
 
-@router.get("/{name}", summary="One preset: typical values, tolerances, provenance",
+@router.get("/{name}", operation_id="getPreset", summary="One preset: typical values, tolerances, provenance",
             responses=problem_responses(404, 422))
 def get_preset(name: str) -> PresetResponse:
     if name not in preset_names():

@@ -40,6 +40,7 @@ _BODY = {
 
 @router.post(
     "/analyze",
+    operation_id="analyzeRecording",
     summary="Characterise a recording: Allan deviation, noise terms, bias, calibration, scenario section",
     description="Overlapping Allan deviation per axis with confidence bounds and fitted asymptotes, "
                 "IEEE 952 noise terms with the tau region each came from (unresolved terms flagged), "

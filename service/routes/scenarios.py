@@ -87,6 +87,7 @@ def validate_body(body: bytes, max_samples: int, *, echo: Echo = "summary",
 
 @router.post(
     "/validate",
+    operation_id="validateScenario",
     summary="Validate a scenario: the normalised document, sample count, rates, expected noise",
     description=f"The scenario comes back with every default filled in; arrays longer than {ECHO_MAX_ITEMS} "
                 "items (recorded trajectories, inline noise rows, temperature tables) come back as a "

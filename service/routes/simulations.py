@@ -47,6 +47,7 @@ _OK: dict[int | str, dict[str, Any]] = {
 
 @router.post(
     "",
+    operation_id="simulate",
     summary="Simulate a scenario and return the batch",
     description="Content negotiation by Accept (application/json, text/csv, application/x-ndjson, "
                 "application/x-npy) or the `format` query parameter, which wins.",
