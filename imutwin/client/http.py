@@ -1,0 +1,307 @@
+"""``Client`` and ``AsyncClient``: the REST API (docs/api.md) over httpx.
+
+Both build the same requests (:func:`simulate_call` ... return a :class:`Call`: method,
+path, query, body, and how to read the answer) and differ only in how they send them.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlsplit, urlunsplit
+
+import httpx
+import numpy as np
+from numpy.typing import NDArray
+
+from imutwin.client.decode import BATCH_DECODERS, to_frame
+from imutwin.client.errors import ImutwinError
+from imutwin.client.stream import DEFAULT_RECV_TIMEOUT_S, AsyncStream, Gap, Stream
+
+BatchFormat = Literal["npy", "csv", "json"]
+Echo = Literal["summary", "full"]
+Scenario = dict[str, Any] | str | bytes | os.PathLike[str]
+Recording = NDArray[Any] | str | bytes | os.PathLike[str]
+DEFAULT_TIMEOUT_S = 60.0  # between two chunks of an answer, not for the whole batch
+MEDIA = {"npy": "application/x-npy", "csv": "text/csv", "json": "application/json"}
+RECORDING_SUFFIXES = {".csv": "text/csv", ".npy": "application/x-npy", ".json": "application/json"}
+NPY_MAGIC = b"\x93NUMPY"
+
+
+# ----------------------------------------------------------------------------- pure pieces
+
+def scenario_bytes(scenario: Scenario) -> bytes:
+    """A scenario document as JSON bytes: a dict; a JSON string (it starts with ``{``) or
+    bytes, sent as they are; otherwise a path to a JSON file."""
+    if isinstance(scenario, dict):
+        return json.dumps(scenario).encode()
+    if isinstance(scenario, bytes | bytearray):
+        return bytes(scenario)
+    if isinstance(scenario, str) and scenario.lstrip().startswith("{"):
+        return scenario.encode()
+    if isinstance(scenario, str | os.PathLike):
+        return Path(scenario).read_bytes()
+    raise TypeError(f"a scenario is a dict, a JSON string, bytes or a path, got {type(scenario).__name__}")
+
+
+def scenario_document(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as a dict (a stream's start message carries it as an object)."""
+    if isinstance(scenario, dict):
+        return scenario
+    doc = json.loads(scenario_bytes(scenario))
+    if not isinstance(doc, dict):
+        raise ValueError(f"a scenario document is a JSON object, got {type(doc).__name__}")
+    return doc
+
+
+def recording_body(recording: Recording, content_type: str | None = None) -> tuple[bytes, str]:
+    """A recording upload and its media type: an array as NPY; a path by its suffix (.csv,
+    .npy, .json); bytes as ``content_type``, else recognised by their start (NPY magic,
+    ``{`` for JSON, otherwise CSV)."""
+    if isinstance(recording, np.ndarray):
+        buf = io.BytesIO()
+        np.save(buf, recording, allow_pickle=False)
+        return buf.getvalue(), content_type or MEDIA["npy"]
+    if isinstance(recording, bytes | bytearray):
+        data = bytes(recording)
+        if content_type is None:
+            content_type = (MEDIA["npy"] if data.startswith(NPY_MAGIC) else
+                            MEDIA["json"] if data.lstrip().startswith(b"{") else MEDIA["csv"])
+        return data, content_type
+    if isinstance(recording, str | os.PathLike):
+        path = Path(recording)
+        media = content_type or RECORDING_SUFFIXES.get(path.suffix.lower())
+        if media is None:
+            raise ValueError(f"{path}: the suffix says neither {', '.join(RECORDING_SUFFIXES)}; "
+                             "give content_type")
+        return path.read_bytes(), media
+    raise TypeError(f"a recording is an array, bytes or a path, got {type(recording).__name__}")
+
+
+def ws_url(base_url: str, path: str) -> str:
+    """``http(s)://host[:port][/prefix]`` -> ``ws(s)://host[:port][/prefix]path``."""
+    parts = urlsplit(base_url)
+    scheme = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}.get(parts.scheme)
+    if scheme is None:
+        raise ValueError(f"base_url must be http(s)://..., got {base_url!r}")
+    return urlunsplit((scheme, parts.netloc, parts.path.rstrip("/") + path, "", ""))
+
+
+def _json(r: httpx.Response) -> Any:
+    return r.json()
+
+
+@dataclass(frozen=True)
+class Call:
+    """One request and how to read its (successful) answer."""
+
+    method: str
+    path: str
+    read: Callable[[httpx.Response], Any] = _json
+    params: dict[str, Any] = field(default_factory=dict)
+    content: bytes | None = None
+    content_type: str | None = None
+    accept: str = "application/json"
+
+
+def simulate_call(scenario: Scenario, format: BatchFormat, as_: str) -> Call:
+    if format not in BATCH_DECODERS:
+        raise ValueError(f"format must be one of {', '.join(BATCH_DECODERS)}, got {format!r}")
+    decode = BATCH_DECODERS[format]
+    return Call("POST", "/v1/simulations", lambda r: to_frame(decode(r.content), as_), {"format": format},
+                scenario_bytes(scenario), "application/json", MEDIA[format])
+
+
+def validate_call(scenario: Scenario, echo: Echo) -> Call:
+    return Call("POST", "/v1/scenarios/validate", params={"echo": echo}, content=scenario_bytes(scenario),
+                content_type="application/json")
+
+
+def presets_call() -> Call:
+    return Call("GET", "/v1/presets", lambda r: r.json()["presets"])
+
+
+def preset_call(name: str) -> Call:
+    return Call("GET", f"/v1/presets/{name}")
+
+
+def analyze_call(recording: Recording, content_type: str | None, params: dict[str, Any]) -> Call:
+    body, media = recording_body(recording, content_type)
+    return Call("POST", "/v1/recordings/analyze", params={k: v for k, v in params.items() if v is not None},
+                content=body, content_type=media)
+
+
+def stream_options(samples_per_frame: int, format: str, pace: str, extra: dict[str, Any]) -> dict[str, Any]:
+    """The start message's options (those left None are the server's defaults)."""
+    return {"samples_per_frame": samples_per_frame, "format": format, "pace": pace,
+            **{k: v for k, v in extra.items() if v is not None}}
+
+
+def _headers(api_key: str | None) -> dict[str, str]:
+    return {"Authorization": f"Bearer {api_key}"} if api_key else {}
+
+
+def _check(call: Call, r: httpx.Response) -> Any:
+    if r.status_code >= 400:
+        raise ImutwinError.from_response(r.status_code, r.reason_phrase, r.headers.get("content-type", ""),
+                                         r.content)
+    return call.read(r)
+
+
+def _request_headers(call: Call) -> dict[str, str]:
+    h = {"Accept": f"{call.accept}, application/problem+json"}
+    if call.content_type is not None:
+        h["Content-Type"] = call.content_type
+    return h
+
+
+# ----------------------------------------------------------------------------- clients
+
+class _Base:
+    def __init__(self, base_url: str, api_key: str | None) -> None:
+        self.base_url = base_url.rstrip("/")
+        self.api_key = api_key
+
+    def _stream_args(self, scenario: Scenario, samples_per_frame: int, format: str, pace: str,
+                     options: dict[str, Any], on_gap: Callable[[Gap], None] | None, skip_samples: int,
+                     open_timeout_s: float, recv_timeout_s: float) -> dict[str, Any]:
+        return {"url": ws_url(self.base_url, "/v1/streams"), "scenario": scenario_document(scenario),
+                "options": stream_options(samples_per_frame, format, pace, options), "api_key": self.api_key,
+                "on_gap": on_gap, "skip_samples": skip_samples, "open_timeout_s": open_timeout_s,
+                "recv_timeout_s": recv_timeout_s}
+
+
+class Client(_Base):
+    """The service at ``base_url`` (``http://127.0.0.1:8000``); ``api_key`` sent as
+    ``Authorization: Bearer`` (and as the WebSocket subprotocol ``bearer.KEY``); ``timeout``
+    seconds for connecting and between two chunks of an answer. Use as a context manager (or
+    call :meth:`close`): it holds a connection pool."""
+
+    def __init__(self, base_url: str, api_key: str | None = None, *,
+                 timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        super().__init__(base_url, api_key)
+        self.timeout = timeout
+        self._http = httpx.Client(base_url=self.base_url, headers=_headers(api_key), timeout=timeout)
+
+    def _send(self, call: Call) -> Any:
+        try:
+            r = self._http.request(call.method, call.path, params=call.params, content=call.content,
+                                   headers=_request_headers(call))
+        except httpx.TransportError as exc:
+            raise ImutwinError.transport(f"{call.method} {self.base_url}{call.path}", exc) from exc
+        return _check(call, r)
+
+    def simulate(self, scenario: Scenario, format: BatchFormat = "npy", *, as_: str = "numpy") -> Any:
+        """The batch of ``scenario``: a structured array (``as_="pandas"``/``"polars"``: a
+        data frame), whatever ``format`` carried it (``npy`` default: the bits; ``csv`` and
+        ``json`` decode to the same array)."""
+        return self._send(simulate_call(scenario, format, as_))
+
+    def validate(self, scenario: Scenario, *, echo: Echo = "summary") -> dict[str, Any]:
+        """The normalised scenario, its facts (samples, rates, expected noise) and what was
+        summarised (``echo="full"``: nothing)."""
+        return dict(self._send(validate_call(scenario, echo)))
+
+    def presets(self) -> list[dict[str, Any]]:
+        """The preset catalogue: ``{"name", "title", "chip", "href"}`` each."""
+        return list(self._send(presets_call()))
+
+    def preset(self, name: str) -> dict[str, Any]:
+        """One preset: typical values, tolerances, provenance."""
+        return dict(self._send(preset_call(name)))
+
+    def analyze(self, recording: Recording, *, content_type: str | None = None, fs_hz: float | None = None,
+                units: str | None = None, fs_sel: int | None = None, afs_sel: int | None = None,
+                dlpf_cfg: int | None = None, smplrt_div: int | None = None, kind: str | None = None,
+                source: str | None = None) -> dict[str, Any]:
+        """The characterisation report of a recording (POST /v1/recordings/analyze; the
+        parameters are its query parameters, docs/api.md)."""
+        params = {"fs_hz": fs_hz, "units": units, "fs_sel": fs_sel, "afs_sel": afs_sel, "dlpf_cfg": dlpf_cfg,
+                  "smplrt_div": smplrt_div, "kind": kind, "source": source}
+        return dict(self._send(analyze_call(recording, content_type, params)))
+
+    def stream(self, scenario: Scenario, *, samples_per_frame: int = 50, format: str = "binary",
+               pace: str = "realtime", speed: float | None = None, binary_float: str | None = None,
+               policy: str | None = None, queue_frames: int | None = None, heartbeat_s: float | None = None,
+               on_gap: Callable[[Gap], None] | None = None, skip_samples: int = 0,
+               open_timeout_s: float | None = None, recv_timeout_s: float = DEFAULT_RECV_TIMEOUT_S) -> Stream:
+        """A stream of ``scenario`` (``/v1/streams``; the options are the start message's,
+        docs/websocket.md). Not connected until used (``with`` or iteration)."""
+        opts = {"speed": speed, "binary_float": binary_float, "policy": policy, "queue_frames": queue_frames,
+                "heartbeat_s": heartbeat_s}
+        return Stream(**self._stream_args(scenario, samples_per_frame, format, pace, opts, on_gap,
+                                          skip_samples, open_timeout_s or self.timeout, recv_timeout_s))
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class AsyncClient(_Base):
+    """:class:`Client` for asyncio: the same methods, awaited; ``stream`` gives an
+    :class:`~imutwin.client.stream.AsyncStream`."""
+
+    def __init__(self, base_url: str, api_key: str | None = None, *,
+                 timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        super().__init__(base_url, api_key)
+        self.timeout = timeout
+        self._http = httpx.AsyncClient(base_url=self.base_url, headers=_headers(api_key), timeout=timeout)
+
+    async def _send(self, call: Call) -> Any:
+        try:
+            r = await self._http.request(call.method, call.path, params=call.params, content=call.content,
+                                         headers=_request_headers(call))
+        except httpx.TransportError as exc:
+            raise ImutwinError.transport(f"{call.method} {self.base_url}{call.path}", exc) from exc
+        return _check(call, r)
+
+    async def simulate(self, scenario: Scenario, format: BatchFormat = "npy", *, as_: str = "numpy") -> Any:
+        return await self._send(simulate_call(scenario, format, as_))
+
+    async def validate(self, scenario: Scenario, *, echo: Echo = "summary") -> dict[str, Any]:
+        return dict(await self._send(validate_call(scenario, echo)))
+
+    async def presets(self) -> list[dict[str, Any]]:
+        return list(await self._send(presets_call()))
+
+    async def preset(self, name: str) -> dict[str, Any]:
+        return dict(await self._send(preset_call(name)))
+
+    async def analyze(self, recording: Recording, *, content_type: str | None = None,
+                      fs_hz: float | None = None, units: str | None = None, fs_sel: int | None = None,
+                      afs_sel: int | None = None,
+                      dlpf_cfg: int | None = None, smplrt_div: int | None = None, kind: str | None = None,
+                      source: str | None = None) -> dict[str, Any]:
+        params = {"fs_hz": fs_hz, "units": units, "fs_sel": fs_sel, "afs_sel": afs_sel, "dlpf_cfg": dlpf_cfg,
+                  "smplrt_div": smplrt_div, "kind": kind, "source": source}
+        return dict(await self._send(analyze_call(recording, content_type, params)))
+
+    def stream(self, scenario: Scenario, *, samples_per_frame: int = 50, format: str = "binary",
+               pace: str = "realtime", speed: float | None = None, binary_float: str | None = None,
+               policy: str | None = None, queue_frames: int | None = None, heartbeat_s: float | None = None,
+               on_gap: Callable[[Gap], None] | None = None, skip_samples: int = 0,
+               open_timeout_s: float | None = None,
+               recv_timeout_s: float = DEFAULT_RECV_TIMEOUT_S) -> AsyncStream:
+        opts = {"speed": speed, "binary_float": binary_float, "policy": policy, "queue_frames": queue_frames,
+                "heartbeat_s": heartbeat_s}
+        return AsyncStream(**self._stream_args(scenario, samples_per_frame, format, pace, opts, on_gap,
+                                               skip_samples, open_timeout_s or self.timeout, recv_timeout_s))
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    async def __aenter__(self) -> AsyncClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
