@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import Any
 
@@ -171,18 +172,22 @@ class Stream(StreamProtocol):
         self._open_timeout_s = open_timeout_s
         self._recv_timeout_s = recv_timeout_s
         self._ws: ClientConnection | None = None
+        self._stack = ExitStack()
 
     def open(self) -> Stream:
         """Connect, send ``start`` and read the server's ``start`` (``self.start``)."""
         if self._ws is not None:
             return self
+        stack = ExitStack()  # `with connect(...)`: websockets 17.1 warns about connect() used bare
         try:
-            self._ws = connect(self.url, subprotocols=subprotocols(self._api_key),  # type: ignore[arg-type]
-                               max_size=MAX_MESSAGE_BYTES, open_timeout=self._open_timeout_s)
+            conn = connect(self.url, subprotocols=subprotocols(self._api_key),  # type: ignore[arg-type]
+                           max_size=MAX_MESSAGE_BYTES, open_timeout=self._open_timeout_s)
+            self._ws = stack.enter_context(conn)
         except InvalidHandshake as exc:
             raise refusal(exc) from exc
         except (OSError, TimeoutError) as exc:
             raise ImutwinError.transport(f"connecting to {self.url}", exc) from exc
+        self._stack = stack
         try:
             self._ws.send(self._first)
             self.on_start(self._ws.recv(timeout=self._recv_timeout_s))
@@ -235,8 +240,8 @@ class Stream(StreamProtocol):
 
     def close(self) -> None:
         if self._ws is not None:
-            ws, self._ws = self._ws, None
-            ws.close()
+            self._ws = None
+            self._stack.close()
 
     def __enter__(self) -> Stream:
         return self.open()

@@ -1,0 +1,294 @@
+"""imutwin.client against a real ``imutwin serve`` (a subprocess on 127.0.0.1, started with an
+API key so every call also proves the key travels: Bearer over HTTP, ``bearer.KEY`` as a
+WebSocket subprotocol).
+
+What the client returns is compared with what the service's own code computes in this
+process: the batch with ``sim_core.simulation.run`` (the service's batch path is bit for
+bit the core), the analysis with ``service.analyze.analyze_body``.
+"""
+
+from __future__ import annotations
+
+import ast
+import asyncio
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from imutwin.client import AsyncClient, Client, Gap, ImutwinError
+from imutwin.client.decode import decode_binary_frame, frame_dtype
+from imutwin.client.http import recording_body, scenario_bytes, ws_url
+from imutwin.client.stream import StreamProtocol
+from service.analyze import AnalyzeParams, analyze_body
+from service.batch import convert
+from service.convert import parse_scenario
+from service.ws.frames import ColumnBuffer, encode_binary, wire_columns
+from tests.served import ROOT, free_port, served
+from tests.test_service_api import assert_columns_match, core_batch, expected_columns
+
+KEY = "client-test-key-0123456789"  # >= 16 characters of the allowed set (service/settings.py)
+
+SCENARIO: dict[str, Any] = {
+    "version": 1, "duration_s": 2.0, "seed": 7,
+    "sensor": {"chip": {"dlpf_cfg": 1, "smplrt_div": 0}},  # 1 kHz: 2000 samples
+    "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 10.0, "roll_rate_dps": -4.0}},
+    "output": {"fields": ["si", "temperature", "truth", "counts"]},
+}
+# 100 Hz (DLPF_CFG 3: 1 kHz / (1 + 9)), 20 s at rest: 2000 samples, over the analysis' 10 s minimum
+REST = {"version": 1, "duration_s": 20.0, "seed": 3, "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 9}},
+        "motion": {"attitude": {"type": "static"}}, "output": {"fields": ["counts"]}}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with served(tmp_path_factory.mktemp("client"), env={"IMUTWIN_API_KEYS": KEY}) as sv:
+        sv.healthz_s(timeout_s=10.0)
+        yield sv.http
+
+
+@pytest.fixture(scope="module")
+def client(server: str) -> Iterator[Client]:
+    with Client(server, api_key=KEY, timeout=30.0) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def batch(client: Client) -> np.ndarray:
+    return client.simulate(SCENARIO)
+
+
+def assert_records_equal(got: np.ndarray, want: np.ndarray) -> None:
+    """Same fields, dtypes and values, bit for bit."""
+    assert got.dtype == want.dtype
+    assert got.shape == want.shape
+    for name in want.dtype.names:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+
+
+# ----------------------------------------------------------------------------- batches
+
+def test_simulate_is_the_core_batch(batch):
+    core = core_batch(SCENARIO)
+    assert batch.shape == (core.n,) == (2000,)
+    assert batch.dtype.names[0] == "t_s" and batch.dtype["gyro_x_counts"] == np.dtype("<i2")
+    want = expected_columns(core)
+    # SI, counts and times are the core's arrays, copied: equal bit for bit
+    for name in ("t_s", "gyro_x_rad_s", "accel_z_m_s2", "temp_degc", "q_w", "gyro_z_counts", "temp_counts"):
+        np.testing.assert_array_equal(batch[name], want[name], err_msg=name)
+    assert_columns_match({n: batch[n] for n in batch.dtype.names}, want)  # degrees: 1e-15 relative
+
+
+@pytest.mark.parametrize("fmt", ["csv", "json"])
+def test_csv_and_json_decode_to_the_npy_array(client, batch, fmt):
+    # both write shortest round-trip floats, which parse back to the same float64: exact
+    assert_records_equal(client.simulate(SCENARIO, format=fmt), batch)
+
+
+def test_scenario_as_json_text_bytes_or_path(client, batch, tmp_path):
+    path = tmp_path / "scenario.json"
+    path.write_text(json.dumps(SCENARIO))
+    for form in (json.dumps(SCENARIO), json.dumps(SCENARIO).encode(), path, str(path)):
+        assert_records_equal(client.simulate(form), batch)
+
+
+def test_simulate_as_pandas(client, batch):
+    pd = pytest.importorskip("pandas")
+    df = client.simulate(SCENARIO, as_="pandas")
+    assert isinstance(df, pd.DataFrame) and list(df.columns) == list(batch.dtype.names)
+    np.testing.assert_array_equal(df["gyro_y_rad_s"].to_numpy(), batch["gyro_y_rad_s"])
+
+
+def test_validate_presets_and_preset(client):
+    v = client.validate(SCENARIO)
+    assert v["facts"]["n_samples"] == 2000 and v["facts"]["output_rate_hz"] == 1000.0
+    assert v["scenario"]["seed"] == 7 and v["summarised"] == []
+    names = [p["name"] for p in client.presets()]
+    assert names and all(isinstance(n, str) for n in names)
+    one = client.preset(names[0])
+    assert one["name"] == names[0]
+    with pytest.raises(ImutwinError) as e:
+        client.preset("no-such-preset")
+    assert e.value.status == 404 and e.value.kind == "not-found"
+
+
+def test_analyze_array_bytes_and_path_equal_the_service_function(client, tmp_path):
+    rec = client.simulate(REST)
+    counts = np.stack([rec[f"{s}_{a}_counts"] for s in ("accel", "gyro") for a in "xyz"], axis=1)
+    body, media = recording_body(counts)
+    want = analyze_body(body, media, AnalyzeParams(fs_hz=100.0))  # the endpoint's own function, here
+    assert client.analyze(counts, fs_hz=100.0) == json.loads(json.dumps(want))
+    assert client.analyze(body, fs_hz=100.0) == json.loads(json.dumps(want))  # bytes: NPY by its magic
+    csv = tmp_path / "rec.csv"
+    csv.write_text("Fs,100\nax,ay,az,gx,gy,gz\n" + "\n".join(",".join(map(str, r)) for r in counts) + "\n")
+    want_csv = analyze_body(csv.read_bytes(), "text/csv", AnalyzeParams())
+    assert client.analyze(csv) == json.loads(json.dumps(want_csv))
+
+
+# ----------------------------------------------------------------------------- errors
+
+def test_invalid_scenario_raises_with_the_pointer(client):
+    bad = {**SCENARIO, "duration_s": -1.0}
+    with pytest.raises(ImutwinError) as e:
+        client.simulate(bad)
+    err = e.value
+    assert err.status == 422 and err.kind == "invalid-scenario"
+    assert err.type == "urn:imutwin:problem:invalid-scenario"
+    assert err.pointer == "/duration_s" and err.errors[0]["pointer"] == "/duration_s"
+    assert err.title and err.detail and err.instance == "/v1/simulations"
+    with pytest.raises(ImutwinError) as e:
+        client.validate(bad)
+    assert e.value.pointer == "/duration_s"
+
+
+def test_a_missing_key_is_a_401(server):
+    with Client(server) as anon, pytest.raises(ImutwinError) as e:
+        anon.presets()
+    assert e.value.status == 401 and e.value.kind == "unauthorized"
+    with Client(server) as anon, pytest.raises(ImutwinError) as e:
+        next(iter(anon.stream(SCENARIO, pace="max")))
+    assert e.value.status == 401 and e.value.kind == "unauthorized"  # refused before the upgrade
+
+
+def test_no_server_is_a_transport_error():
+    with Client(f"http://127.0.0.1:{free_port()}", timeout=5.0) as c, pytest.raises(ImutwinError) as e:
+        c.presets()
+    assert e.value.status is None and e.value.type is None
+    assert "ConnectError" in str(e.value) and e.value.__cause__ is not None
+
+
+# ----------------------------------------------------------------------------- streams
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+def test_stream_frames_concatenate_to_the_batch(client, batch, fmt):
+    with client.stream(SCENARIO, samples_per_frame=300, format=fmt, pace="max") as s:
+        assert s.start["seed"] == 7 and s.start["n_samples"] == 2000
+        frames = list(s.frames())
+    assert [f.first_sample for f in frames] == list(range(0, 2000, 300))  # 300 a frame, the last shorter
+    assert frames[-1].last and s.end is not None and s.end["reason"] == "complete" and s.gaps == []
+    assert_records_equal(np.concatenate([f.data for f in frames]), batch)
+
+
+def test_stream_pause_resume_stop(client, batch):
+    # real time, 100 frames of 20 samples (20 ms apart): pause after 3 frames for 1 s, then
+    # stop after 3 more
+    with client.stream(SCENARIO, samples_per_frame=20, pace="realtime", heartbeat_s=0.2) as s:
+        blocks = []
+        for block in s:
+            blocks.append(block)
+            if len(blocks) == 3:
+                s.pause()
+                time.sleep(1.0)
+                s.resume()
+            if len(blocks) == 6:
+                s.stop()
+    assert s.end is not None and s.end["reason"] == "stopped" and not s.paused
+    # the server's clock was stopped for about the 1 s between the two messages; each can be
+    # delayed by a busy machine, but not by 0.5 s more than the other
+    assert s.end["paused_total_s"] > 0.5
+    got = np.concatenate(blocks)
+    assert 6 <= len(blocks) < 100 and got.shape[0] == 20 * len(blocks)  # frames in flight still come
+    assert_records_equal(got, batch[:got.shape[0]])
+
+
+def test_stream_error_raises_with_the_pointer(client):
+    with pytest.raises(ImutwinError) as e:
+        client.stream({**SCENARIO, "duration_s": -1.0}, pace="max").open()
+    assert e.value.status == 422 and e.value.pointer == "/scenario/duration_s"
+    with pytest.raises(ImutwinError) as e:
+        client.stream(SCENARIO, samples_per_frame=0, pace="max").open()
+    assert e.value.kind == "invalid-options" and e.value.pointer == "/options/samples_per_frame"
+
+
+def test_restart_with_skip_samples_continues_bit_for_bit(client, batch):
+    s = client.stream(SCENARIO, samples_per_frame=300, pace="max", skip_samples=1000)
+    got = np.concatenate(list(s))
+    assert_records_equal(got, batch[1000:])  # the frame starting at 900 is cut at 1000
+
+
+# ----------------------------------------------------------------------------- async
+
+def test_async_client(server, batch):
+    async def main() -> None:
+        async with AsyncClient(server, api_key=KEY, timeout=30.0) as c:
+            assert_records_equal(await c.simulate(SCENARIO), batch)
+            assert_records_equal(await c.simulate(SCENARIO, format="csv"), batch)
+            assert (await c.validate(SCENARIO))["facts"]["n_samples"] == 2000
+            assert await c.presets()
+            with pytest.raises(ImutwinError) as e:
+                await c.simulate({**SCENARIO, "duration_s": -1.0})
+            assert e.value.pointer == "/duration_s"
+            async with c.stream(SCENARIO, samples_per_frame=500, pace="max") as s:
+                blocks = [b async for b in s]
+            assert s.end is not None and s.end["reason"] == "complete"
+            assert_records_equal(np.concatenate(blocks), batch)
+            s2 = c.stream(SCENARIO, samples_per_frame=20, pace="realtime")
+            n = 0
+            async for _ in s2:  # opens on first use
+                n += 1
+                if n == 2:
+                    await s2.stop()
+            assert s2.end is not None and s2.end["reason"] == "stopped"
+
+    asyncio.run(main())
+
+
+# ----------------------------------------------------------------------------- pure pieces
+
+def test_binary_frames_decode_as_the_service_encodes_them():
+    core = core_batch(SCENARIO)
+    conv = convert(parse_scenario(json.dumps(SCENARIO)))
+    for binary_float in ("float64", "float32"):
+        cols = wire_columns(conv.output, "binary", binary_float)
+        buf = ColumnBuffer(cols)
+        buf.append(core)
+        data = encode_binary(4, 0, buf.take(core.n), core.n, True, (1 << len(cols)) - 1)
+        frame = decode_binary_frame(data, frame_dtype([c.describe() for c in cols]))
+        assert frame.seq == 4 and frame.first_sample == 0 and frame.last and frame.n == core.n
+        for c in cols:
+            want = c.source.get(core).astype(c.dtype)
+            np.testing.assert_array_equal(frame.data[c.name], want, err_msg=c.name)
+
+
+def test_gaps_are_recorded_and_passed_on():
+    seen: list[Gap] = []
+    p = StreamProtocol(seen.append, skip_samples=0)
+    p.on_start(json.dumps({"type": "start", "columns": [{"name": "t_s", "unit": "s", "dtype": "float64"}]}))
+    gap = {"type": "gap", "first_seq": 3, "last_seq": 5, "first_sample": 150, "n_samples": 150}
+    assert p.on_message(json.dumps(gap)) is None
+    assert p.gaps == seen == [Gap(first_seq=3, last_seq=5, first_sample=150, n_samples=150)]
+    frame = p.on_message(json.dumps({"type": "data", "seq": 6, "first_sample": 300, "n": 2, "last": False,
+                                     "columns": {"t_s": [3.0, 3.01]}}))
+    assert frame is not None and frame.first_sample == 300 and p.next_sample == 302
+    with pytest.raises(ImutwinError) as e:
+        problem = {"type": "urn:imutwin:problem:client-too-slow", "status": 408, "title": "t", "detail": "d"}
+        p.on_message(json.dumps({"type": "error", "problem": problem}))
+    assert e.value.kind == "client-too-slow" and e.value.status == 408
+
+
+def test_small_helpers():
+    assert ws_url("https://h.example:8443/imu/", "/v1/streams") == "wss://h.example:8443/imu/v1/streams"
+    assert scenario_bytes({"a": 1}) == b'{"a": 1}'
+    assert recording_body(b"ax,ay\n1,2\n")[1] == "text/csv"
+    assert recording_body(b'{"rows": []}')[1] == "application/json"
+
+
+# ----------------------------------------------------------------------------- the package boundary
+
+def test_the_client_imports_neither_service_nor_sim_core():
+    code = ("import sys, imutwin.client; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('service', 'sim_core', 'fastapi', 'starlette', 'pydantic')); print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT,
+                         env={"PYTHONPATH": str(ROOT)}, timeout=60)
+    assert out.stdout.strip() == ""
+    for path in (ROOT / "imutwin").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for n in names:
+                assert n.split(".")[0] not in ("service", "sim_core"), f"{path}: imports {n}"
