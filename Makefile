@@ -26,13 +26,13 @@ serve: $(SERVE_STAMP)
 # the fast tests first (a failure shows in about a minute), then the long statistical runs
 # (marker `slow`): both are part of every `make test`, so CI runs them all
 test: $(STAMP)
-	$(VENV)/bin/ruff check sim_core service tests bench tools
+	$(VENV)/bin/ruff check sim_core service imutwin tests bench tools
 	$(VENV)/bin/mypy
 	$(VENV)/bin/pytest -m "not slow"
 	$(VENV)/bin/pytest -m slow
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check sim_core service tests bench tools
+	$(VENV)/bin/ruff check sim_core service imutwin tests bench tools
 	$(VENV)/bin/mypy
 
 # A long schemathesis run (tests/test_fuzz.py): every boundary case of the coverage phase plus

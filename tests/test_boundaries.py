@@ -1,4 +1,5 @@
-"""sim_core is a library with no web in it (STYLE.md): checked on the source and at run time."""
+"""sim_core is a library with no web in it (STYLE.md), and imutwin.client talks to the service only
+over the network (it imports neither service nor sim_core): checked on the source and at run time."""
 
 import ast
 import pathlib
@@ -30,4 +31,21 @@ def test_importing_sim_core_loads_no_web_module():
             f"print(sorted(m for m in sys.modules if m.split('.')[0] in {sorted(FORBIDDEN)!r}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT)
+    assert out.stdout.strip() == "[]"
+
+
+CLIENT_FORBIDDEN = {"service", "sim_core", "fastapi", "starlette", "pydantic", "uvicorn"}
+
+
+def test_the_client_imports_neither_service_nor_sim_core():
+    bad = []
+    for path in (ROOT / "imutwin").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
+            bad += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in CLIENT_FORBIDDEN]
+    assert not bad, bad
+    code = ("import sys, imutwin.client;"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {sorted(CLIENT_FORBIDDEN)!r}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"

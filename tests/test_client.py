@@ -9,11 +9,8 @@ bit the core), the analysis with ``service.analyze.analyze_body``.
 
 from __future__ import annotations
 
-import ast
 import asyncio
 import json
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -29,7 +26,7 @@ from service.analyze import AnalyzeParams, analyze_body
 from service.batch import convert
 from service.convert import parse_scenario
 from service.ws.frames import ColumnBuffer, encode_binary, wire_columns
-from tests.served import ROOT, free_port, served
+from tests.served import free_port, served
 from tests.test_service_api import assert_columns_match, core_batch, expected_columns
 
 KEY = "client-test-key-0123456789"  # >= 16 characters of the allowed set (service/settings.py)
@@ -276,19 +273,3 @@ def test_small_helpers():
     assert scenario_bytes({"a": 1}) == b'{"a": 1}'
     assert recording_body(b"ax,ay\n1,2\n")[1] == "text/csv"
     assert recording_body(b'{"rows": []}')[1] == "application/json"
-
-
-# ----------------------------------------------------------------------------- the package boundary
-
-def test_the_client_imports_neither_service_nor_sim_core():
-    code = ("import sys, imutwin.client; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('service', 'sim_core', 'fastapi', 'starlette', 'pydantic')); print(','.join(bad))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT,
-                         env={"PYTHONPATH": str(ROOT)}, timeout=60)
-    assert out.stdout.strip() == ""
-    for path in (ROOT / "imutwin").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            for n in names:
-                assert n.split(".")[0] not in ("service", "sim_core"), f"{path}: imports {n}"
