@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -26,7 +27,7 @@ from service.analyze import AnalyzeParams, analyze_body
 from service.batch import convert
 from service.convert import parse_scenario
 from service.ws.frames import ColumnBuffer, encode_binary, wire_columns
-from tests.served import free_port, served
+from tests.served import ROOT, free_port, served
 from tests.test_service_api import assert_columns_match, core_batch, expected_columns
 
 KEY = "client-test-key-0123456789"  # >= 16 characters of the allowed set (service/settings.py)
@@ -273,3 +274,14 @@ def test_small_helpers():
     assert scenario_bytes({"a": 1}) == b'{"a": 1}'
     assert recording_body(b"ax,ay\n1,2\n")[1] == "text/csv"
     assert recording_body(b'{"rows": []}')[1] == "application/json"
+
+
+def test_the_docs_examples_run(server, monkeypatch, capsys):
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "client.md").read_text(), re.S)
+    assert len(blocks) == 5  # batches, analyze, asyncio, streams, reconnecting
+    monkeypatch.setenv("IMUTWIN_API_KEY", KEY)
+    for i, code in enumerate(blocks):
+        exec(compile(code.replace("http://127.0.0.1:8000", server), f"docs/client.md block {i}", "exec"),
+             {"__name__": "__main__"})
+    out = capsys.readouterr().out
+    assert "422 invalid-scenario /duration_s" in out and "stopped" in out and "2000 samples" in out
