@@ -285,3 +285,33 @@ def test_the_docs_examples_run(server, monkeypatch, capsys):
              {"__name__": "__main__"})
     out = capsys.readouterr().out
     assert "422 invalid-scenario /duration_s" in out and "stopped" in out and "2000 samples" in out
+
+
+# 8 kHz, every column, 8x real time in binary frames of 256 samples: about 12 MB/s, so a reader
+# that stops for 2 s leaves ~24 MB unread, more than the kernel's socket buffers and the
+# client's message queue hold (a few MB each on Linux): the server's sends block, the stream
+# falls past its 0.1 s lag limit (queue_frames 16) and skips
+FAST = {"version": 1, "duration_s": 16.0, "seed": 9,
+        "output": {"fields": ["si", "counts", "temperature", "truth"]}}
+
+
+def test_a_slow_reader_gets_gaps_and_the_frames_around_them_are_in_place(client):
+    seen: list[Gap] = []
+    with client.stream(FAST, samples_per_frame=256, speed=8.0, queue_frames=16, policy="skip",
+                       on_gap=seen.append) as s:
+        frames = []
+        for frame in s.frames():
+            frames.append(frame)
+            if len(frames) == 1:
+                time.sleep(2.0)
+    assert s.gaps and s.gaps == seen, "a reader 2 s behind a 0.1 s queue must be skipped ahead"
+    spans = sorted([(f.first_sample, f.n) for f in frames] + [(g.first_sample, g.n_samples) for g in s.gaps])
+    pos = 0
+    for first, n in spans:  # frames and gaps tile the stream: no overlap, no hole
+        assert first == pos, (first, pos)
+        pos += n
+    assert pos == s.start["n_samples"] == 128_000
+    assert s.end is not None and s.end["samples_skipped"] == sum(g.n_samples for g in s.gaps)
+    rate = s.start["output_rate_hz"]
+    for f in frames:  # each frame holds its own samples: t_s is the stream index over the rate
+        np.testing.assert_array_equal(f.data["t_s"], np.arange(f.first_sample, f.first_sample + f.n) / rate)
