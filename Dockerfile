@@ -37,6 +37,7 @@ RUN pip install --require-hashes -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY sim_core ./sim_core
 COPY service ./service
+COPY imutwin ./imutwin
 # numba's compiled kernels (docs/adr/0004-compiled-kernels.md): the installed package is not
 # writable by the service user, so the cache lives here, compiled at build time (a request
 # would otherwise pay ~10 s of compilation) and writable (another CPU recompiles into it).

@@ -6,6 +6,7 @@ import json
 import logging
 import pathlib
 import re
+import tomllib
 from typing import Any
 
 import pytest
@@ -83,10 +84,16 @@ def test_dockerfile_slim_non_root_healthcheck_serving_on_all_interfaces():
     cmd = [r for w, r in ins if w == "CMD"][-1]
     assert json.loads(cmd) == ["imutwin", "serve"]
     copied = " ".join(r for w, r in ins if w == "COPY")
-    for needed in ("pyproject.toml", "sim_core", "service"):
-        assert needed in copied
+    # every package pyproject installs is copied in and let through .dockerignore (a package
+    # added to [tool.setuptools.packages.find] but not to the image would be silently absent)
+    find = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    packages = [p.rstrip("*") for p in find["include"]]
+    assert {"sim_core", "service", "imutwin"} <= set(packages)
     ignore = (ROOT / ".dockerignore").read_text().split()
-    assert "*" in ignore and "!service/" in ignore and "!sim_core/" in ignore
+    assert "pyproject.toml" in copied and "*" in ignore
+    for package in packages:
+        assert f"COPY {package} ./{package}" in [f"{w} {r}" for w, r in ins], package
+        assert f"!{package}/" in ignore, package
 
 
 def test_settings_from_environment(monkeypatch):
