@@ -1,8 +1,10 @@
 """Recording upload -> characterisation report, independent of HTTP (the route and the CLI).
 
 A recording is CSV (columns ``ax, ay, az, gx, gy, gz`` in any order, optional ``key,value``
-header lines such as ``Fs,100``; the format of the packaged MPU-6050 recordings), NPY (a
-numeric ``(N, 6)`` array in that column order, or a structured array with those fields; its
+header lines such as ``Fs,100``; the format of the packaged MPU-6050 recordings; or imutwin's
+own batch columns, or EuRoC's ``imu0/data.csv``: :func:`sim_core.recordings.column_layouts`,
+units and rate then read from the names and the time column), NPY (a numeric ``(N, 6)`` array
+in that column order, or a structured array with such fields, imutwin's NPY batch; its
 header is checked against the body before anything is allocated, pickles are never read) or
 JSON ``{"fs_hz": ..., "rows": [[ax, ay, az, gx, gy, gz], ...]}``. An unreadable file is a 400
 ``malformed-recording``; a readable one with wrong contents (shape, dtype, NaN, a constant
@@ -28,19 +30,21 @@ from sim_core.characterise import analyze_recording
 from sim_core.chip.chain import Mpu6050Settings
 from sim_core.recordings import (
     COLUMNS,
+    RawRecording,
+    Units,
     UnreadableRecording,
     packaged_raw,
     parse_recording_csv,
     parse_recording_npy,
 )
 
-Units = Literal["counts", "si"]
 Kind = Literal["auto", "rest", "multi_pose"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class AnalyzeParams:
-    """How to read a recording: its rate (else from the CSV header), units and chip settings.
+    """How to read a recording: its rate (else from the CSV header or time column), units
+    (None: what the column names say, counts for ``ax..gz``) and chip settings.
 
     ``dlpf_cfg`` and ``smplrt_div`` come together: given, the report's scenario section holds
     the pre-filter noise for the chip chain at those settings (and ``fs_sel``/``afs_sel``
@@ -48,7 +52,7 @@ class AnalyzeParams:
     """
 
     fs_hz: float | None = None
-    units: Units = "counts"
+    units: Units | None = None
     fs_sel: int | None = None
     afs_sel: int | None = None
     dlpf_cfg: int | None = None
@@ -94,18 +98,29 @@ JSON_TYPE = "application/json"
 UPLOAD_TYPES = (CSV_TYPE, *NPY_TYPES, JSON_TYPE)
 
 
-def _parse_json_upload(body: bytes) -> tuple[np.ndarray, float | None]:
+def _parse_json_upload(body: bytes) -> RawRecording:
     document = parse_json(body)
     try:
         up = RecordingUpload.model_validate_json(body)
     except ValidationError as exc:
         p = validation_problem(exc, document)
         raise ProblemError(422, "invalid-recording", p.detail, p.errors) from None
-    return np.asarray(up.rows, dtype=np.float64).reshape(-1, 6), up.fs_hz
+    return RawRecording(fs_hz=up.fs_hz, data=np.asarray(up.rows, dtype=np.float64).reshape(-1, 6), header={})
 
 
-def parse_upload(body: bytes, content_type: str) -> tuple[np.ndarray, float | None]:
-    """The (N, 6) columns and the rate the recording states (CSV header, JSON ``fs_hz``; NPY none).
+def _units_problem(exc: ValueError) -> ProblemError:
+    """A ValueError of the parsers as a problem: ``units:`` (the file's columns are in other
+    units than asked) names the parameter, anything else is the recording's fault."""
+    msg = str(exc)
+    if msg.startswith("units:"):
+        return ProblemError(422, "invalid-parameter", msg,
+                            [FieldError(detail=msg, parameter="units", code="value_error")])
+    return _bad_recording(msg)
+
+
+def parse_upload(body: bytes, content_type: str, units: Units | None = None) -> RawRecording:
+    """The recording's (N, 6) columns, the rate it states (CSV header or time column, JSON
+    ``fs_hz``, an NPY batch's ``t_s``) and the units its column names state.
 
     ``content_type`` is the media type (parameters are ignored): ``text/csv``,
     ``application/x-npy`` or ``application/octet-stream`` (NPY) or ``application/json``
@@ -122,20 +137,19 @@ def parse_upload(body: bytes, content_type: str) -> tuple[np.ndarray, float | No
         return _parse_json_upload(body)
     if kind in NPY_TYPES:
         try:
-            return parse_recording_npy(body), None
+            return parse_recording_npy(body, units)
         except UnreadableRecording as exc:
             raise _unreadable(str(exc)) from None
         except ValueError as exc:
-            raise _bad_recording(str(exc)) from None
+            raise _units_problem(exc) from None
     try:
         text = body.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise _unreadable(f"the CSV is not UTF-8: {exc.reason} at byte {exc.start}") from None
     try:
-        raw = parse_recording_csv(text)
+        return parse_recording_csv(text, units)
     except ValueError as exc:
-        raise _bad_recording(str(exc)) from None
-    return raw.data, raw.fs_hz
+        raise _units_problem(exc) from None
 
 
 def finite_report(node: Any, path: str = "", found: list[str] | None = None) -> tuple[Any, list[str]]:
@@ -160,22 +174,26 @@ def _constant_column(data: np.ndarray) -> str | None:
     return COLUMNS[int(flat[0])] if flat.size else None
 
 
-def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams) -> dict[str, Any]:
-    """The characterisation report of ``data`` read with ``params``."""
-    fs = params.fs_hz if params.fs_hz is not None else header_fs_hz
+def analyze(raw: RawRecording, params: AnalyzeParams) -> dict[str, Any]:
+    """The characterisation report of the recording ``raw`` read with ``params``."""
+    data = raw.data
+    fs = params.fs_hz if params.fs_hz is not None else raw.fs_hz
     if fs is None:
         raise ProblemError(422, "invalid-parameter",
-                           "fs_hz: the recording's sample rate is needed (no Fs line in its header)",
+                           "fs_hz: the recording's sample rate is needed (no Fs line in its header, "
+                           "no time column)",
                            [FieldError(detail="required: the recording states no rate", parameter="fs_hz",
                                        code="missing")])
     chip = params.chip()
+    units: Units = params.units or raw.units or "counts"
     constant = _constant_column(data)
     if constant is not None:
-        raise _bad_recording(f"column {constant} is constant ({data[0, COLUMNS.index(constant)]!r} in every "
+        name = raw.columns[COLUMNS.index(constant)]
+        raise _bad_recording(f"column {name} is constant ({data[0, COLUMNS.index(constant)]!r} in every "
                              "row): there is no noise to characterise")
     try:
         with np.errstate(all="ignore"):  # overflow in an extreme recording: reported as non_finite below
-            report = analyze_recording(data, fs_hz=fs, units=params.units, chip=chip, kind=params.kind,
+            report = analyze_recording(data, fs_hz=fs, units=units, chip=chip, kind=params.kind,
                                        source=params.source)
     except ValueError as exc:
         msg = str(exc)
@@ -192,21 +210,18 @@ def analyze(data: np.ndarray, header_fs_hz: float | None, params: AnalyzeParams)
 
 
 def analyze_body(body: bytes, content_type: str, params: AnalyzeParams) -> dict[str, Any]:
-    data, fs = parse_upload(body, content_type)
-    return analyze(data, fs, params)
+    return analyze(parse_upload(body, content_type, params.units), params)
 
 
-def load_recording_file(path: str) -> tuple[np.ndarray, float | None, str]:
-    """A recording from a file (``.csv``/``.npy``) or ``packaged:NAME``; (data, rate, source)."""
+def load_recording_file(path: str, units: Units | None = None) -> RawRecording:
+    """A recording from a file (``.csv``/``.npy``) or ``packaged:NAME``."""
     if path.startswith("packaged:"):
         name = path.split(":", 1)[1]
         try:
-            raw = packaged_raw(name)
+            return packaged_raw(name)
         except KeyError as exc:
             raise ProblemError(422, "invalid-recording", str(exc.args[0])) from None
-        return raw.data, raw.fs_hz, path
     with open(path, "rb") as f:
         body = f.read()
     ctype = "application/x-npy" if path.lower().endswith(".npy") else "text/csv"
-    data, fs = parse_upload(body, ctype)
-    return data, fs, path
+    return parse_upload(body, ctype, units)

@@ -214,8 +214,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                            dlpf_cfg=args.dlpf_cfg, smplrt_div=args.smplrt_div, kind=args.kind,
                            source=args.recording)
     try:
-        data, fs, _ = load_recording_file(args.recording)
-        report = analyze(data, fs, params)
+        report = analyze(load_recording_file(args.recording, args.units), params)
     except ProblemError as exc:
         _print_problem(exc, args.recording)
         return 2
@@ -405,9 +404,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_validate)
 
     a = sub.add_parser("analyze", help="characterise a recording (Allan deviation, noise terms, calibration)")
-    a.add_argument("recording", help="a .csv or .npy file (columns ax,ay,az,gx,gy,gz), or packaged:NAME")
-    a.add_argument("--fs-hz", dest="fs_hz", type=float, help="sample rate (default: the CSV's Fs line)")
-    a.add_argument("--units", choices=("counts", "si"), default="counts", help="raw counts (default) or SI")
+    a.add_argument("recording", help="a .csv or .npy file (columns ax,ay,az,gx,gy,gz; `imutwin simulate`'s "
+                                      "output; EuRoC imu0/data.csv), or packaged:NAME")
+    a.add_argument("--fs-hz", dest="fs_hz", type=float,
+                   help="sample rate (default: the CSV's Fs line, else the time column)")
+    a.add_argument("--units", choices=("counts", "si"),
+                   help="raw counts or SI (default: what the column names say; counts for ax..gz)")
     for flag, hi in (("fs-sel", 3), ("afs-sel", 3), ("dlpf-cfg", 7), ("smplrt-div", 255)):
         a.add_argument(f"--{flag}", dest=flag.replace("-", "_"), type=int, choices=range(hi + 1),
                        metavar=f"0..{hi}", help=f"{flag.upper().replace('-', '_')} when recorded")

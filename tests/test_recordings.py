@@ -48,9 +48,9 @@ def _npy(a, **kw):
 
 def test_npy_header_is_checked_before_allocating():
     good = np.arange(60, dtype=np.float64).reshape(10, 6)
-    np.testing.assert_array_equal(parse_recording_npy(_npy(good)), good)
-    np.testing.assert_array_equal(parse_recording_npy(_npy(np.asfortranarray(good))), good)
-    np.testing.assert_array_equal(parse_recording_npy(_npy(good.astype(">i2"))), good)
+    np.testing.assert_array_equal(parse_recording_npy(_npy(good)).data, good)
+    np.testing.assert_array_equal(parse_recording_npy(_npy(np.asfortranarray(good))).data, good)
+    np.testing.assert_array_equal(parse_recording_npy(_npy(good.astype(">i2"))).data, good)
     # 10^12 rows declared, 480 bytes sent: refused from the header, nothing allocated
     huge = _npy(good).replace(b"(10, 6)", b"(1000000000000, 6)")
     with pytest.raises(UnreadableRecording, match=r"declares shape \(1000000000000, 6\)"):

@@ -26,10 +26,13 @@ _BODY = {
         "required": True,
         "description": "The recording, one of (by Content-Type): `text/csv` with columns ax,ay,az,gx,gy,gz "
                        "(any order; optional `key,value` lines such as `Fs,100` before the header, as the "
-                       "packaged MPU-6050 recordings); `application/x-npy` (also sent as "
+                       "packaged MPU-6050 recordings), or imutwin's own batch columns (gyro_x_rad_s, ..., "
+                       "t_s) or EuRoC's imu0/data.csv (#timestamp [ns], w_RS_S_x [rad s^-1], ...): units "
+                       "and rate from the names and the time column; `application/x-npy` (also sent as "
                        "`application/octet-stream`): a numeric (N, 6) array in that order or a structured "
-                       "array with those fields; `application/json`: `{\"fs_hz\": rate, \"rows\": "
-                       "[[ax, ay, az, gx, gy, gz], ...]}`. The analysis needs at least 10 s of samples.",
+                       "array with those fields (or imutwin's NPY batch); `application/json`: "
+                       "`{\"fs_hz\": rate, \"rows\": [[ax, ay, az, gx, gy, gz], ...]}`. "
+                       "The analysis needs at least 10 s of samples.",
         "content": {"text/csv": {"schema": {"type": "string", "pattern": _CSV_PATTERN}},
                     "application/x-npy": {"schema": {"type": "string", "format": "binary"}},
                     "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
@@ -54,8 +57,11 @@ async def analyze_recording_route(
     request: Request,
     state: State,
     fs_hz: Annotated[float | None, Query(gt=0, le=100_000,
-                                         description="sample rate, Hz (else the CSV's Fs line)")] = None,
-    units: Annotated[Units, Query(description="counts (raw int16) or si (m/s^2, rad/s)")] = "counts",
+                                         description="sample rate, Hz (else the CSV's Fs line, else the "
+                                                     "time column: t_s, EuRoC's #timestamp [ns])")] = None,
+    units: Annotated[Units | None, Query(description="counts (raw int16) or si (m/s^2, rad/s); default: what "
+                                                     "the column names say (imutwin's batch columns, EuRoC), "
+                                                     "counts for ax..gz")] = None,
     fs_sel: Annotated[int | None, Query(ge=0, le=3, description="gyro range code when recorded")] = None,
     afs_sel: Annotated[int | None, Query(ge=0, le=3, description="accel range code when recorded")] = None,
     dlpf_cfg: Annotated[int | None, Query(ge=0, le=7, description="DLPF_CFG when recorded")] = None,
