@@ -19,7 +19,7 @@ from service.convert import (
     scenario_to_config,
     start_simulation,
 )
-from service.formats import MEDIA_TYPES, Encoder, Format, encoder_for
+from service.formats import FORMAT_TABLE, MEDIA_TYPES, Encoder, Format, encoder_for
 from service.prefetch import Prefetch
 from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
@@ -60,7 +60,8 @@ class Batch:
             "Vary": "Accept",
         }
         if fmt != "json":
-            h["Content-Disposition"] = f'attachment; filename="imutwin-{self.converted.seed}.{fmt}"'
+            h["Content-Disposition"] = (f'attachment; filename="imutwin-{self.converted.seed}'
+                                        f'{FORMAT_TABLE[fmt].suffix}"')
         return h
 
 
@@ -109,6 +110,7 @@ def prepare_batch(
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
     max_trajectory_rows: int | None = None,
+    float_digits: int | None = None,
 ) -> Batch:
     """Convert, check the sample limit, start the simulation and compute its first block
     (so that a scenario the core refuses is a 422 before any byte of the batch is sent)."""
@@ -138,7 +140,7 @@ def prepare_batch(
     except ValueError as exc:  # a ScenarioError, or the core's (non-finite samples: block_error)
         raise scenario_problem(block_error(exc)) from None
     blocks = Prefetch(itertools.chain([] if first is None else [first], sim.blocks()))
-    enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
+    enc = encoder_for(fmt, conv.output, n, batch_meta(conv), float_digits)
     return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n,
                  producer=blocks)
 
@@ -151,9 +153,11 @@ def parse_and_prepare(
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
     max_trajectory_rows: int | None = None,
+    float_digits: int | None = None,
 ) -> Batch:
     return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, max_json_bytes=max_json_bytes,
-                         on_samples=on_samples, max_trajectory_rows=max_trajectory_rows)
+                         on_samples=on_samples, max_trajectory_rows=max_trajectory_rows,
+                         float_digits=float_digits)
 
 
 __all__ = ["MEDIA_TYPES", "Batch", "batch_meta", "convert", "parse_and_prepare", "prepare_batch"]

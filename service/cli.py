@@ -3,7 +3,8 @@
     imutwin serve [--host H] [--port P] [--workers N] [--log-level L] [--header-timeout S] [--body-timeout S]
                   [--keep-alive-timeout S] [--write-timeout S] [--max-connections N]
                   [--max-header-bytes N] [--max-concurrent-batches N] [--batch-queue S] [--shutdown-grace-s S]
-    imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy] [--seed N] [--progress|--no-progress]
+    imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy|euroc|parquet] [--float-digits N]
+                     [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
     imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
                     [--plot FILE.png|FILE.svg] [--scenario-out FILE]
@@ -28,7 +29,7 @@ from typing import IO
 
 from pydantic import ValidationError
 
-from service.formats import FORMATS, Format, format_from_filename
+from service.formats import FORMATS, MAX_FLOAT_DIGITS, Format, format_from_filename, unavailable_reason
 from service.problems import ProblemError
 
 # `imutwin serve` flag (argparse dest) -> the setting it sets; exported to the environment so that
@@ -140,14 +141,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     fmt: Format | None = args.format or format_from_filename(args.output)
     if fmt is None:
         print(f"imutwin: cannot tell the format of {args.output!r}; use --format ({', '.join(FORMATS)}) "
-              "or a .json/.csv/.ndjson/.npy name", file=sys.stderr)
+              "or a .json/.csv/.ndjson/.npy/.parquet name", file=sys.stderr)
+        return 2
+    missing = unavailable_reason(fmt)
+    if missing is not None:
+        print(f"imutwin: {missing}", file=sys.stderr)
         return 2
     try:
         doc = parse_scenario(_read_scenario(args.scenario))
         if args.seed is not None:
             doc = doc.model_copy(update={"seed": args.seed})
         progress = Progress(1, sys.stderr, enabled=False)  # sized once the sample count is known
-        batch = prepare_batch(doc, fmt, max_samples=None, on_samples=progress.update)
+        batch = prepare_batch(doc, fmt, max_samples=None, on_samples=progress.update,
+                              float_digits=args.float_digits)
         progress.total = max(1, batch.n_samples)
         long_run = batch.n_samples >= 200_000
         progress.enabled = args.progress if args.progress is not None else (long_run and sys.stderr.isatty())
@@ -390,7 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("simulate", help="run a scenario offline and write the batch to a file")
     m.add_argument("scenario", help="scenario JSON file ('-' for stdin)")
     m.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
-    m.add_argument("--format", choices=FORMATS, help="json, csv, ndjson or npy (default: from the extension)")
+    m.add_argument("--format", choices=FORMATS,
+                   help="json, csv, ndjson, npy, euroc (EuRoC/ASL imu0/data.csv) or parquet (needs pyarrow) "
+                        "(default: from the extension)")
+    m.add_argument("--float-digits", dest="float_digits", type=int, choices=range(1, MAX_FLOAT_DIGITS + 1),
+                   metavar=f"1..{MAX_FLOAT_DIGITS}",
+                   help="significant digits of floats in text formats (default: shortest exact, up to 17)")
     m.add_argument("--seed", type=int, help="override the scenario's seed")
     g = m.add_mutually_exclusive_group()
     g.add_argument("--progress", dest="progress", action="store_true", default=None,

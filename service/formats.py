@@ -1,15 +1,20 @@
-"""Output columns and the wire formats of a batch: columnar JSON, CSV, NDJSON and NPY.
+"""Output columns and the wire formats of a batch: columnar JSON, CSV, NDJSON, NPY, EuRoC CSV, Parquet.
 
 Columns come in a fixed order: ``t_s``; the ``si`` group; ``temperature``; ``truth``;
 then the int16 ``counts`` group. Every encoder turns one :class:`~sim_core.simulation.SampleBlock`
-into bytes with numpy and orjson (no per-sample Python objects), so CSV, NDJSON and NPY
-stream in memory bounded by a block. Columnar JSON needs every column whole before the
-next one starts: it gathers the batch as compact arrays (8 bytes per float value) and
-streams the text column by column. Layouts are documented in docs/api.md.
+into bytes with numpy and orjson (no per-sample Python objects), so CSV, NDJSON, NPY and
+EuRoC stream in memory bounded by a block, Parquet by a row group (:data:`PARQUET_ROW_GROUP`
+rows). Columnar JSON needs every column whole before the next one starts: it gathers the
+batch as compact arrays (8 bytes per float value) and streams the text column by column.
+
+:data:`FORMAT_TABLE` is the one table of formats (media types, the other names Accept may
+use, file extensions, the encoder, what an optional one needs); the CLI, the negotiation
+and the OpenAPI description read it. Layouts are documented in docs/api.md ("Batch formats").
 """
 
 from __future__ import annotations
 
+import importlib.util
 import io
 import math
 from collections.abc import Callable, Iterable, Iterator
@@ -23,16 +28,7 @@ from numpy.typing import NDArray
 from sim_core.environment import STANDARD_GRAVITY_M_S2
 from sim_core.simulation import SampleBlock, block_column
 
-Format = Literal["json", "csv", "ndjson", "npy"]
-FORMATS: tuple[Format, ...] = ("json", "csv", "ndjson", "npy")
-MEDIA_TYPES: dict[Format, str] = {
-    "json": "application/json",
-    "csv": "text/csv",
-    "ndjson": "application/x-ndjson",
-    "npy": "application/x-npy",
-}
-EXTENSIONS: dict[str, Format] = {".json": "json", ".csv": "csv", ".ndjson": "ndjson", ".jsonl": "ndjson",
-                                 ".npy": "npy"}
+Format = Literal["json", "csv", "ndjson", "npy", "euroc", "parquet"]
 _NP = orjson.OPT_SERIALIZE_NUMPY
 _RAD_TO_DEG = 180.0 / math.pi
 _CHUNK_BYTES = 256 * 1024  # a streamed chunk gathers encoded blocks up to about this size
@@ -146,15 +142,55 @@ def _rows(matrix: NDArray[Any]) -> list[bytes]:
     return text[2:-2].split(b"],[")
 
 
+MAX_FLOAT_DIGITS = 17  # significant digits that round-trip every double (the default: shortest exact text)
+
+
+def round_significant(values: NDArray[np.float64], digits: int) -> NDArray[np.float64]:
+    """``values`` rounded to ``digits`` significant decimal digits (1..17), elementwise.
+
+    Each result is the double nearest to a decimal of at most ``digits`` digits (``k / 10^p``
+    with both exact for ``|p| <= 22``, one correctly rounded division; the rare values
+    outside, below about 1e-16 or above 1e22, through Python's decimal text), so the
+    shortest round-trip text of it (orjson's) has at most ``digits`` digits; the relative
+    error is at most ``0.5 * 10^(1 - digits)``. 0, NaN and infinities pass unchanged.
+    """
+    if not 1 <= digits <= MAX_FLOAT_DIGITS:
+        raise ValueError(f"digits must be in 1..{MAX_FLOAT_DIGITS}, got {digits}")
+    v = np.asarray(values, dtype=np.float64)
+    if digits == MAX_FLOAT_DIGITS:
+        return v
+    finite = np.isfinite(v) & (v != 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exp10 = np.where(finite, np.floor(np.log10(np.abs(np.where(finite, v, 1.0)))), 0.0)
+    p = (digits - 1 - exp10).astype(np.int64)
+    up = np.power(10.0, np.clip(p, 0, 22))  # 10^p for 0 <= p <= 22: exact doubles
+    down = np.power(10.0, np.clip(-p, 0, 22))  # 10^-p for -22 <= p < 0
+    out = np.where(p >= 0, np.round(v * up) / up, np.round(v / down) * down)
+    out = np.where(finite, out, v)
+    rare = np.flatnonzero(finite & (np.abs(p) > 22))
+    for i in rare.tolist():  # a few values at most in IMU data (|v| < 1e-16 or > 1e22)
+        out.flat[i] = float(f"{v.flat[i]:.{digits - 1}e}")
+    return out
+
+
 class Encoder:
-    """Bytes for a batch: ``head()``, then ``block(b)`` per block, then ``tail()``."""
+    """Bytes for a batch: ``head()``, then ``block(b)`` per block, then ``tail()``.
+
+    ``float_digits``: significant digits of float values in text formats (None: the
+    shortest text that round-trips, up to 17; binary formats ignore it)."""
 
     media_type: str = "application/octet-stream"
 
-    def __init__(self, spec: OutputSpec, n_samples: int, meta: dict[str, Any]) -> None:
+    def __init__(self, spec: OutputSpec, n_samples: int, meta: dict[str, Any],
+                 float_digits: int | None = None) -> None:
         self.spec = spec
         self.n_samples = n_samples
         self.meta = meta
+        self.float_digits = float_digits
+
+    def _floats(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``values`` as the text formats write them (rounded to ``float_digits``)."""
+        return values if self.float_digits is None else round_significant(values, self.float_digits)
 
     def head(self) -> bytes:
         return b""
@@ -197,7 +233,7 @@ class CsvEncoder(Encoder):
 
     def block(self, b: SampleBlock) -> bytes:
         fl, it = self.spec.float_columns, self.spec.int_columns
-        rows = _rows(_matrix(b, fl, "<f8"))
+        rows = _rows(self._floats(_matrix(b, fl, "<f8")))
         if it:
             irows = _rows(_matrix(b, it, "<i2"))
             rows = [f + b"," + i for f, i in zip(rows, irows, strict=True)]
@@ -209,13 +245,15 @@ class NdjsonEncoder(Encoder):
 
     media_type = "application/x-ndjson"
 
-    def __init__(self, spec: OutputSpec, n_samples: int, meta: dict[str, Any]) -> None:
-        super().__init__(spec, n_samples, meta)
+    def __init__(self, spec: OutputSpec, n_samples: int, meta: dict[str, Any],
+                 float_digits: int | None = None) -> None:
+        super().__init__(spec, n_samples, meta, float_digits)
         keys = [orjson.dumps(n) for n in spec.names]
         self._template = b"{" + b",".join(k + b":%b" for k in keys) + b"}"
 
     def block(self, b: SampleBlock) -> bytes:
-        values = [orjson.dumps(np.ascontiguousarray(c.get(b)), option=_NP)[1:-1].split(b",")
+        values = [orjson.dumps(np.ascontiguousarray(c.get(b) if c.is_int else self._floats(c.get(b))),
+                               option=_NP)[1:-1].split(b",")
                   for c in self.spec.columns]
         t = self._template
         return b"\n".join([t % v for v in zip(*values, strict=True)]) + b"\n"
@@ -268,7 +306,7 @@ class JsonEncoder(Encoder):
         for b in blocks:
             sl = slice(b.index0, b.index0 + b.n)
             for j, c in enumerate(fl):
-                fdata[j, sl] = c.get(b)
+                fdata[j, sl] = self._floats(c.get(b))
             for j, c in enumerate(it):
                 idata[j, sl] = c.get(b)
             filled = max(filled, sl.stop)
@@ -296,12 +334,171 @@ class JsonEncoder(Encoder):
         yield b"".join(parts)
 
 
-ENCODERS: dict[Format, type[Encoder]] = {"json": JsonEncoder, "csv": CsvEncoder, "ndjson": NdjsonEncoder,
-                                         "npy": NpyEncoder}
+EUROC_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+                "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")
+_EUROC_COLUMNS = (*(_col(f"w_{a}", "rad/s", "gyro_rad_s", i) for i, a in enumerate("xyz")),
+                  *(_col(f"a_{a}", "m/s^2", "accel_m_s2", i) for i, a in enumerate("xyz")))
 
 
-def encoder_for(fmt: Format, spec: OutputSpec, n_samples: int, meta: dict[str, Any]) -> Encoder:
-    return ENCODERS[fmt](spec, n_samples, meta)
+class EurocEncoder(Encoder):
+    """EuRoC/ASL ``imu0/data.csv``: EuRoC's header line, then ``t_ns,wx,wy,wz,ax,ay,az`` per
+    sample: the nominal time ``t_s`` in integer nanoseconds, the measured rate in rad/s and
+    specific force in m/s^2, whatever ``output.fields`` and ``output.units`` say."""
+
+    media_type = "application/vnd.imutwin.euroc+csv"
+
+    def head(self) -> bytes:
+        return (EUROC_HEADER + "\n").encode()
+
+    def block(self, b: SampleBlock) -> bytes:
+        t_ns = np.rint(b.t_s * 1e9).astype(np.int64)  # t < 1e5 s: t * 1e9 < 2^53, exact to < 1 ns
+        stamps = orjson.dumps(t_ns, option=_NP)[1:-1].split(b",")
+        rows = _rows(self._floats(_matrix(b, _EUROC_COLUMNS, "<f8")))
+        return b"\n".join([t + b"," + r for t, r in zip(stamps, rows, strict=True)]) + b"\n"
+
+
+PARQUET_ROW_GROUP = 65536  # rows per Parquet row group: the memory a Parquet batch holds at once
+PARQUET_META_KEY = b"imutwin"  # schema metadata key: the batch metadata (seed, version, units) as JSON
+
+
+class _Drain:
+    """A write-only binary file for pyarrow whose bytes are taken out as they come."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.pos = 0
+        self.closed = False
+
+    def write(self, data: Any) -> int:
+        chunk = bytes(data)
+        self.parts.append(chunk)
+        self.pos += len(chunk)
+        return len(chunk)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readable(self) -> bool:
+        return False
+
+    def take(self) -> bytes:
+        out, self.parts = b"".join(self.parts), []
+        return out
+
+
+class ParquetEncoder(Encoder):
+    """Apache Parquet (pyarrow): the batch's columns with their NPY types (``double``,
+    ``int16``), one row group per :data:`PARQUET_ROW_GROUP` rows, zstd-compressed; the
+    batch metadata and the unit of each column in the schema metadata (key ``imutwin``).
+    Needs pyarrow (``pip install 'imutwin[parquet]'``)."""
+
+    media_type = "application/vnd.apache.parquet"
+
+    def __init__(self, spec: OutputSpec, n_samples: int, meta: dict[str, Any],
+                 float_digits: int | None = None) -> None:
+        super().__init__(spec, n_samples, meta, float_digits)
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self._pa = pa
+        info = dict(meta) | {"units": {c.name: c.unit for c in spec.columns}}
+        types = {"<f8": pa.float64(), "<i2": pa.int16()}
+        self._schema = pa.schema([(c.name, types[c.dtype]) for c in spec.columns],
+                                 metadata={PARQUET_META_KEY: orjson.dumps(info)})
+        self._sink = _Drain()
+        self._writer = pq.ParquetWriter(self._sink, self._schema, compression="zstd")
+        self._pending: list[SampleBlock] = []
+        self._rows = 0
+
+    def _flush(self) -> bytes:
+        if self._pending:
+            arrays = [self._pa.array(np.concatenate([c.get(b) for b in self._pending]), type=f.type)
+                      for c, f in zip(self.spec.columns, self._schema, strict=True)]
+            self._writer.write_table(self._pa.Table.from_arrays(arrays, schema=self._schema),
+                                     row_group_size=PARQUET_ROW_GROUP)
+            self._pending, self._rows = [], 0
+        return self._sink.take()
+
+    def head(self) -> bytes:
+        return self._sink.take()
+
+    def block(self, b: SampleBlock) -> bytes:
+        self._pending.append(b)
+        self._rows += b.n
+        return self._flush() if self._rows >= PARQUET_ROW_GROUP else b""
+
+    def tail(self) -> bytes:
+        out = self._flush()
+        self._writer.close()
+        return out + self._sink.take()
+
+
+@dataclass(frozen=True)
+class FormatInfo:
+    """One batch format: its media type (the response's Content-Type, and the name Accept
+    uses), other media types Accept may name for it, file extensions (``simulate -o``), the
+    encoder, and, for an optional one, the module it needs and the extra that installs it."""
+
+    media_type: str
+    encoder: type[Encoder]
+    also: tuple[str, ...] = ()
+    extensions: tuple[str, ...] = ()
+    binary: bool = False
+    needs_module: str | None = None
+    extra: str | None = None
+
+    @property
+    def suffix(self) -> str:
+        """The file name ending of a download (EuRoC's data.csv is a CSV)."""
+        return self.extensions[0] if self.extensions else ".csv"
+
+    def available(self) -> bool:
+        return self.needs_module is None or importlib.util.find_spec(self.needs_module) is not None
+
+
+FORMAT_TABLE: dict[Format, FormatInfo] = {
+    "json": FormatInfo("application/json", JsonEncoder, extensions=(".json",)),
+    "csv": FormatInfo("text/csv", CsvEncoder, extensions=(".csv",)),
+    "ndjson": FormatInfo("application/x-ndjson", NdjsonEncoder,
+                         also=("application/ndjson", "application/jsonl", "application/x-jsonlines"),
+                         extensions=(".ndjson", ".jsonl")),
+    "npy": FormatInfo("application/x-npy", NpyEncoder, also=("application/octet-stream",),
+                      extensions=(".npy",), binary=True),
+    # EuRoC has no extension of its own (imu0/data.csv): --format euroc; Accept also as text/csv;profile=euroc
+    "euroc": FormatInfo("application/vnd.imutwin.euroc+csv", EurocEncoder, also=("text/csv;profile=euroc",)),
+    "parquet": FormatInfo("application/vnd.apache.parquet", ParquetEncoder, also=("application/x-parquet",),
+                          extensions=(".parquet",), binary=True, needs_module="pyarrow", extra="parquet"),
+}
+FORMATS: tuple[Format, ...] = tuple(FORMAT_TABLE)
+MEDIA_TYPES: dict[Format, str] = {f: info.media_type for f, info in FORMAT_TABLE.items()}
+EXTENSIONS: dict[str, Format] = {ext: f for f, info in FORMAT_TABLE.items() for ext in info.extensions}
+ENCODERS: dict[Format, type[Encoder]] = {f: info.encoder for f, info in FORMAT_TABLE.items()}
+
+
+def unavailable_reason(fmt: Format) -> str | None:
+    """Why ``fmt`` cannot be produced here (an optional dependency missing), else None."""
+    info = FORMAT_TABLE[fmt]
+    if info.available():
+        return None
+    return (f"the {fmt} format needs {info.needs_module}, which this installation lacks: "
+            f"pip install 'imutwin[{info.extra}]'")
+
+
+def encoder_for(fmt: Format, spec: OutputSpec, n_samples: int, meta: dict[str, Any],
+                float_digits: int | None = None) -> Encoder:
+    return ENCODERS[fmt](spec, n_samples, meta, float_digits)
 
 
 def format_from_filename(name: str) -> Format | None:

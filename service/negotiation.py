@@ -2,55 +2,76 @@
 
 from __future__ import annotations
 
-from service.formats import FORMATS, Format
+from service.formats import FORMAT_TABLE, FORMATS, Format, unavailable_reason
 from service.problems import ProblemError
 
 MAX_ECHO_CHARS = 200  # of the client's Accept header quoted back in a 406 (it may be 20 KB)
 
-# media range -> format; the first entry for a format is its canonical type.
+# media range -> format, from the format table (each format's type and its other names; a
+# ``;profile=`` parameter is part of the name: ``text/csv;profile=euroc``), then the wildcards.
 ACCEPTED: dict[str, Format] = {
-    "application/json": "json",
-    "text/csv": "csv",
-    "application/x-ndjson": "ndjson",
-    "application/ndjson": "ndjson",
-    "application/jsonl": "ndjson",
-    "application/x-jsonlines": "ndjson",
-    "application/x-npy": "npy",
-    "application/octet-stream": "npy",
+    **{m: f for f, info in FORMAT_TABLE.items() for m in (info.media_type, *info.also)},
     "application/*": "json",
     "text/*": "csv",
     "*/*": "json",
 }
 
 
-def _q(params: list[str]) -> float:
+def _params(params: list[str]) -> dict[str, str]:
+    out = {}
     for p in params:
         k, _, v = p.partition("=")
-        if k.strip().lower() == "q":
-            try:
-                return max(0.0, min(1.0, float(v)))
-            except ValueError:
-                return 0.0
-    return 1.0
+        out[k.strip().lower()] = v.strip().strip('"')
+    return out
+
+
+def _q(params: dict[str, str]) -> float:
+    if "q" not in params:
+        return 1.0
+    try:
+        return max(0.0, min(1.0, float(params["q"])))
+    except ValueError:
+        return 0.0
+
+
+def _not_available(fmt: Format) -> ProblemError | None:
+    reason = unavailable_reason(fmt)
+    return None if reason is None else ProblemError(406, "not-acceptable", reason)
 
 
 def negotiate(format_param: str | None, accept: str | None) -> Format:
     """``format_param`` wins; else the acceptable media range with the highest q (the
-    first listed among equals); no Accept header means JSON; nothing producible is a 406."""
+    first listed among equals) whose format this installation can produce; no Accept
+    header means JSON; nothing producible is a 406 (naming the extra an optional format
+    needs, when that is why)."""
     if format_param is not None:
-        return format_param  # type: ignore[return-value]  # validated as a Format by FastAPI
+        fmt: Format = format_param  # type: ignore[assignment]  # validated as a Format by FastAPI
+        missing = _not_available(fmt)
+        if missing is not None:
+            raise missing
+        return fmt
     if accept is None or not accept.strip():
         return "json"
     best: tuple[float, int, Format] | None = None
+    skipped: ProblemError | None = None
     for i, item in enumerate(accept.split(",")):
-        media, *params = [x.strip() for x in item.split(";")]
-        fmt = ACCEPTED.get(media.lower())
+        media, *rest = [x.strip() for x in item.split(";")]
+        params = _params(rest)
+        media = media.lower()
+        found = ACCEPTED.get(f"{media};profile={params['profile'].lower()}") if "profile" in params else None
+        found = found or ACCEPTED.get(media)
         q = _q(params)
-        if fmt is None or q <= 0:
+        if found is None or q <= 0:
+            continue
+        missing = _not_available(found)
+        if missing is not None:
+            skipped = skipped or missing
             continue
         if best is None or q > best[0]:
-            best = (q, i, fmt)
+            best = (q, i, found)
     if best is None:
+        if skipped is not None:
+            raise skipped
         shown = accept if len(accept) <= MAX_ECHO_CHARS else accept[:MAX_ECHO_CHARS] + "..."
         raise ProblemError(406, "not-acceptable",
                            f"cannot produce any of {shown!r}; this endpoint produces "

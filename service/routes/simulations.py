@@ -13,7 +13,7 @@ from starlette.requests import ClientDisconnect
 from starlette.types import Receive, Scope, Send
 
 from service.batch import Batch, parse_and_prepare
-from service.formats import MEDIA_TYPES, Format
+from service.formats import FORMAT_TABLE, MAX_FLOAT_DIGITS, MEDIA_TYPES, Format
 from service.limits import JSON_BODY_TYPES, read_body, require_content_type
 from service.negotiation import negotiate
 from service.routes import problem_responses
@@ -37,9 +37,9 @@ _OK: dict[int | str, dict[str, Any]] = {
                        "X-Imutwin-Output-Rate-Hz.",
         "content": {
             MEDIA_TYPES["json"]: {"schema": {"$ref": "#/components/schemas/SimulationJsonResponse"}},
-            MEDIA_TYPES["csv"]: {"schema": {"type": "string"}},
-            MEDIA_TYPES["ndjson"]: {"schema": {"type": "string"}},
-            MEDIA_TYPES["npy"]: {"schema": {"type": "string", "format": "binary"}},
+            **{info.media_type: {"schema": {"type": "string", "format": "binary"} if info.binary
+                                 else {"type": "string"}}
+               for f, info in FORMAT_TABLE.items() if f != "json"},
         },
     }
 }
@@ -49,7 +49,9 @@ _OK: dict[int | str, dict[str, Any]] = {
     "",
     summary="Simulate a scenario and return the batch",
     description="Content negotiation by Accept (application/json, text/csv, application/x-ndjson, "
-                "application/x-npy) or the `format` query parameter, which wins.",
+                "application/x-npy, application/vnd.imutwin.euroc+csv (EuRoC/ASL imu0/data.csv), "
+                "application/vnd.apache.parquet (needs pyarrow)) or the `format` query parameter, which "
+                "wins.",
     response_class=StreamingResponse,
     responses={**_OK, **problem_responses(400, 406, 408, 413, 415, 422, 503)},
     openapi_extra=SCENARIO_BODY,
@@ -57,7 +59,13 @@ _OK: dict[int | str, dict[str, Any]] = {
 async def create_simulation(
     request: Request,
     state: State,
-    format: Annotated[Format | None, Query(description="json, csv, ndjson or npy; overrides Accept")] = None,
+    format: Annotated[Format | None, Query(description="json, csv, ndjson, npy, euroc or parquet; "
+                                                       "overrides Accept")] = None,
+    float_digits: Annotated[int | None, Query(ge=1, le=MAX_FLOAT_DIGITS,
+                                              description="significant digits of float values in text "
+                                                          "formats (JSON, CSV, NDJSON, EuRoC); default: "
+                                                          "the shortest text that round-trips (up to 17)"),
+                            ] = None,
 ) -> StreamingResponse:
     require_content_type(request, JSON_BODY_TYPES)
     fmt = negotiate(format, request.headers.get("accept"))
@@ -67,7 +75,7 @@ async def create_simulation(
         batch = await anyio.to_thread.run_sync(partial(
             parse_and_prepare, body, fmt, max_samples=state.settings.max_samples_per_batch,
             max_json_bytes=state.settings.max_json_batch_bytes, on_samples=state.metrics.samples.inc,
-            max_trajectory_rows=state.settings.max_trajectory_rows))
+            max_trajectory_rows=state.settings.max_trajectory_rows, float_digits=float_digits))
     except BaseException:
         state.batches.release()
         raise
