@@ -8,7 +8,8 @@ loop only moves bytes.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterator
+import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +26,29 @@ from service.problems import FieldError, ProblemError, ScenarioError, scenario_p
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from sim_core import MODEL_VERSION
 
+# zlib level 1: measured on a full-field CSV batch, 45 % of the size at ~65 MB/s, where level 6
+# (zlib's default) gives 41 % at ~15 MB/s, slower than making the CSV: the fast level keeps
+# gzip from doubling a batch's CPU time for 4 % of the bytes (docs/api.md, "Batch formats").
+GZIP_LEVEL = 1
+
+
+def gzip_chunks(chunks: Iterable[bytes], level: int = GZIP_LEVEL) -> Iterator[bytes]:
+    """``chunks`` as one gzip stream (RFC 1952), compressed chunk by chunk where the chunks are
+    made (the worker thread Starlette pulls the iterator in, never the event loop). Each piece
+    ends in a zlib sync flush, so what the client has received so far always decodes; the
+    source is closed when this generator is (a client gone)."""
+    comp = zlib.compressobj(level, zlib.DEFLATED, 16 + zlib.MAX_WBITS)  # wbits 16+15: the gzip container
+    try:
+        for chunk in chunks:
+            out = comp.compress(chunk) + comp.flush(zlib.Z_SYNC_FLUSH)
+            if out:
+                yield out
+        yield comp.flush()
+    finally:
+        close = getattr(chunks, "close", None)
+        if callable(close):
+            close()
+
 
 @dataclass
 class Batch:
@@ -33,6 +57,13 @@ class Batch:
     converted: ConvertedScenario
     n_samples: int
     producer: Prefetch[Any] | None = None
+    content_encoding: str | None = None
+
+    def gzip(self) -> None:
+        """Send the batch gzip-compressed (``Content-Encoding: gzip``)."""
+        if self.content_encoding is None:
+            self.chunks = gzip_chunks(self.chunks)
+            self.content_encoding = "gzip"
 
     def close(self) -> None:
         """Stop generating (a response that ended early: the client left or stopped reading).
@@ -57,8 +88,10 @@ class Batch:
             "X-Imutwin-Model-Version": MODEL_VERSION,
             "X-Imutwin-Samples": str(self.n_samples),
             "X-Imutwin-Output-Rate-Hz": repr(float(cfg.output_rate_hz)),
-            "Vary": "Accept",
+            "Vary": "Accept, Accept-Encoding",
         }
+        if self.content_encoding is not None:
+            h["Content-Encoding"] = self.content_encoding
         if fmt != "json":
             h["Content-Disposition"] = (f'attachment; filename="imutwin-{self.converted.seed}'
                                         f'{FORMAT_TABLE[fmt].suffix}"')

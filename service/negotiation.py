@@ -39,6 +39,22 @@ def _not_available(fmt: Format) -> ProblemError | None:
     return None if reason is None else ProblemError(406, "not-acceptable", reason)
 
 
+def accepts_gzip(accept_encoding: str | None) -> bool:
+    """Whether an ``Accept-Encoding`` header lets the answer be gzip (RFC 9110 12.5.3:
+    ``gzip`` or ``x-gzip`` or ``*`` with q > 0, an explicit ``gzip;q=0`` refusing it)."""
+    if not accept_encoding:
+        return False
+    q_by_name: dict[str, float] = {}
+    for item in accept_encoding.split(","):
+        name, *rest = [x.strip() for x in item.split(";")]
+        if name:
+            q_by_name[name.lower()] = _q(_params(rest))
+    for name in ("gzip", "x-gzip"):
+        if name in q_by_name:
+            return q_by_name[name] > 0
+    return q_by_name.get("*", 0.0) > 0
+
+
 def negotiate(format_param: str | None, accept: str | None) -> Format:
     """``format_param`` wins; else the acceptable media range with the highest q (the
     first listed among equals) whose format this installation can produce; no Accept

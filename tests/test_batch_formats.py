@@ -181,7 +181,7 @@ def test_csv_float_digits_round_trip_to_the_expected_error_and_rows_shrink(clien
     np.testing.assert_array_equal(exact, want)
     row_full = len(full.content) / ref.size
     row_short = len(short.content) / ref.size
-    # 24 float columns: the default writes ~18-20 characters a value, N digits about N + 3-6
+    # 21 float columns: the default writes ~18 characters a value, N digits about N + 2-6
     # (sign, point, exponent): at 7 digits at least a third less, at 4 at least half less
     assert row_short < row_full * (0.5 if digits == 4 else 0.67), (row_short, row_full)
 
@@ -211,3 +211,47 @@ def test_format_table_is_the_one_source():
         assert info.suffix.startswith(".")
     assert EUROC_HEADER == EUROC_FIRST_LINE
     assert pathlib.Path("x.parquet").suffix in FORMAT_TABLE["parquet"].extensions
+
+
+# ----------------------------------------------------------------------------- gzip
+
+def test_accepts_gzip_follows_rfc_9110_q_values():
+    from service.negotiation import accepts_gzip
+    assert accepts_gzip("gzip") and accepts_gzip("br;q=1.0, gzip;q=0.5") and accepts_gzip("*")
+    assert accepts_gzip("x-gzip") and accepts_gzip("GZIP, deflate")
+    assert not accepts_gzip(None) and not accepts_gzip("") and not accepts_gzip("identity")
+    assert not accepts_gzip("gzip;q=0") and not accepts_gzip("*, gzip;q=0") and not accepts_gzip("br")
+
+
+@pytest.mark.parametrize("fmt", ["csv", "json", "ndjson", "npy", "euroc"])
+def test_gzip_batch_decodes_to_the_same_bytes_and_is_smaller(client, fmt):
+    doc = {**SCENARIO, "duration_s": 20.0}  # 4000 samples: several 256 KiB chunks of CSV
+    plain = client.post(SIM, params={"format": fmt}, json=doc, headers={"Accept-Encoding": "identity"})
+    assert "content-encoding" not in plain.headers
+    zipped = client.post(SIM, params={"format": fmt}, json=doc, headers={"Accept-Encoding": "gzip"})
+    assert zipped.status_code == 200
+    assert zipped.headers["content-encoding"] == "gzip" and "Accept-Encoding" in zipped.headers["vary"]
+    assert zipped.content == plain.content  # httpx decoded the gzip stream: the same batch, byte for byte
+    wire = zipped.num_bytes_downloaded  # bytes as received, before decoding
+    # measured 0.45 (CSV) to 0.78 (NPY: float bits compress badly) at level 1; bound above both
+    assert wire < 0.85 * len(plain.content), (fmt, wire, len(plain.content))
+    if fmt in ("csv", "json", "ndjson", "euroc"):
+        assert wire < 0.6 * len(plain.content), (fmt, wire, len(plain.content))
+
+
+def test_parquet_is_not_gzipped_again(client):
+    r = client.post(SIM, params={"format": "parquet"}, json=SCENARIO, headers={"Accept-Encoding": "gzip"})
+    assert r.status_code == 200 and "content-encoding" not in r.headers
+    assert pq.read_table(io.BytesIO(r.content)).num_rows == 150
+
+
+def test_gzip_chunks_decode_as_they_come():
+    import zlib
+
+    from service.batch import gzip_chunks
+    pieces = [b"t_s,gyro_x_rad_s\n", b"0.0,0.1\n" * 1000, b"0.5,0.2\n"]
+    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    got = []
+    for out in gzip_chunks(iter(pieces)):
+        got.append(d.decompress(out))  # each piece decodes on arrival (sync flush)
+    assert got[: len(pieces)] == pieces and b"".join(got) == b"".join(pieces)

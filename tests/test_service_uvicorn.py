@@ -35,7 +35,8 @@ def test_batch_is_chunked_and_decodes_to_the_core_batch(server, fmt):
     chunks = 0
     parts = []
     with httpx.Client(timeout=60.0) as client, client.stream(
-            "POST", f"{server}/v1/simulations", params={"format": fmt}, json=SCENARIO) as r:
+            "POST", f"{server}/v1/simulations", params={"format": fmt}, json=SCENARIO,
+            headers={"Accept-Encoding": "identity"}) as r:  # the raw chunks are the batch (no gzip)
         assert r.status_code == 200
         assert r.headers["transfer-encoding"] == "chunked" and "content-length" not in r.headers
         assert r.http_version == "HTTP/1.1"
@@ -54,7 +55,8 @@ def test_batch_is_chunked_and_decodes_to_the_core_batch(server, fmt):
 def test_other_requests_are_served_while_a_batch_streams(server):
     doc = {**SCENARIO, "duration_s": 400.0}  # 400 k samples at 1 kHz: a few seconds of work
     with httpx.Client(timeout=60.0) as client, client.stream(
-            "POST", f"{server}/v1/simulations?format=csv", json=doc) as r:
+            "POST", f"{server}/v1/simulations?format=csv", json=doc,
+            headers={"Accept-Encoding": "identity"}) as r:
         it = r.iter_raw()
         first = next(it)
         assert first.startswith(b"t_s,")

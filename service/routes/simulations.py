@@ -15,11 +15,13 @@ from starlette.types import Receive, Scope, Send
 from service.batch import Batch, parse_and_prepare
 from service.formats import FORMAT_TABLE, MAX_FLOAT_DIGITS, MEDIA_TYPES, Format
 from service.limits import JSON_BODY_TYPES, read_body, require_content_type
-from service.negotiation import negotiate
+from service.negotiation import accepts_gzip, negotiate
 from service.routes import problem_responses
 from service.state import ServiceState, get_state
 
 router = APIRouter(prefix="/v1/simulations", tags=["simulations"])
+# Formats sent as they are whatever Accept-Encoding says: Parquet compresses its own columns (zstd).
+UNCOMPRESSED: frozenset[Format] = frozenset({"parquet"})
 State = Annotated[ServiceState, Depends(get_state)]
 
 SCENARIO_BODY = {
@@ -79,6 +81,8 @@ async def create_simulation(
     except BaseException:
         state.batches.release()
         raise
+    if fmt not in UNCOMPRESSED and accepts_gzip(request.headers.get("accept-encoding")):
+        batch.gzip()
     return BatchResponse(batch, fmt, on_end=state.batches.release)
 
 
