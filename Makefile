@@ -64,7 +64,7 @@ docs: $(STAMP)
 # (pip install --require-hashes). tools/check_lock.py (tests/test_lock.py, so `make test` and CI)
 # fails when the lock and pyproject.toml disagree: run this after editing either.
 # LOCK_EXTRAS is tools/check_lock.py's LOCKED_EXTRAS (tests/test_lock.py checks they agree).
-LOCK_BUILD := setuptools>=68\nwheel\n
+LOCK_BUILD := setuptools>=77\nwheel\n
 LOCK_EXTRAS := campaign
 lock: $(STAMP)
 	$(VENV)/bin/pip install -q uv
