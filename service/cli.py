@@ -181,8 +181,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from service.routes.scenarios import validate_body
     from service.settings import Settings
+    from service.validate import validate_body
 
     try:
         settings = Settings()

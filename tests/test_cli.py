@@ -101,3 +101,22 @@ def test_usage_errors_exit_2():
     with pytest.raises(SystemExit) as e:
         main([])
     assert e.value.code == 2
+
+
+@pytest.mark.parametrize(("argv", "absent"), [
+    (["presets"], ("scipy", "numba", "fastapi", "starlette", "pyarrow")),
+    (["validate", "--help"], ("scipy", "numba", "fastapi", "starlette", "pyarrow")),
+    (["analyze", "--help"], ("scipy", "numba", "fastapi", "starlette", "pyarrow")),
+    # validating imports no web framework (a chip scenario's DLPF design does need scipy.optimize)
+    (["validate", str(ROOT / "examples" / "vehicle.json")], ("numba", "fastapi", "starlette", "pyarrow")),
+])
+def test_commands_that_do_not_simulate_import_no_heavy_module(argv, absent):
+    # import time, not wall time (the machine is shared): scipy.signal ~1 s, numba ~0.5 s,
+    # fastapi ~0.3 s of start-up each; the CLI imports them only where they are used
+    code = ("import sys, contextlib, io\nfrom service.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n        main(sys.argv[1:])\n    except SystemExit:\n        pass\n"
+            f"print(','.join(m for m in {absent!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, cwd=ROOT,
+                         check=True, timeout=60)
+    assert out.stdout.strip() == "", f"{argv} imported {out.stdout.strip()}"

@@ -7,8 +7,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.routes.scenarios import ECHO_MAX_ITEMS, summarise_long_arrays
 from service.settings import Settings
+from service.validate import ECHO_MAX_ITEMS, summarise_long_arrays
 
 ROWS = 500  # well over ECHO_MAX_ITEMS, small enough for a quick test
 
