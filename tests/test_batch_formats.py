@@ -255,3 +255,16 @@ def test_gzip_chunks_decode_as_they_come():
     for out in gzip_chunks(iter(pieces)):
         got.append(d.decompress(out))  # each piece decodes on arrival (sync flush)
     assert got[: len(pieces)] == pieces and b"".join(got) == b"".join(pieces)
+
+
+@pytest.mark.parametrize("fmt", ["json", "ndjson"])
+def test_float_digits_applies_to_json_and_ndjson(client, fmt):
+    from tests.test_service_api import decode
+    doc = {**SCENARIO, "output": {"fields": ["si", "counts"]}}
+    ref = _npy(client, doc)
+    r = client.post(SIM, params={"format": fmt, "float_digits": 3}, json=doc)
+    got = decode(fmt, r.content)
+    # 3 significant digits: relative error <= 0.5e-2; counts exact
+    np.testing.assert_allclose(got["accel_z_m_s2"], ref["accel_z_m_s2"], rtol=5e-3, atol=0)
+    np.testing.assert_array_equal(got["accel_z_counts"], ref["accel_z_counts"])
+    assert not np.array_equal(got["accel_z_m_s2"], ref["accel_z_m_s2"])  # it did round
