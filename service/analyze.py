@@ -39,12 +39,14 @@ from sim_core.recordings import (
 )
 
 Kind = Literal["auto", "rest", "multi_pose"]
+# "auto": the units the column names state (imutwin's batch columns, EuRoC), counts for ax..gz
+UnitsChoice = Literal["auto", "counts", "si"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class AnalyzeParams:
     """How to read a recording: its rate (else from the CSV header or time column), units
-    (None: what the column names say, counts for ``ax..gz``) and chip settings.
+    ("auto": what the column names say, counts for ``ax..gz``) and chip settings.
 
     ``dlpf_cfg`` and ``smplrt_div`` come together: given, the report's scenario section holds
     the pre-filter noise for the chip chain at those settings (and ``fs_sel``/``afs_sel``
@@ -52,13 +54,18 @@ class AnalyzeParams:
     """
 
     fs_hz: float | None = None
-    units: Units | None = None
+    units: UnitsChoice = "auto"
     fs_sel: int | None = None
     afs_sel: int | None = None
     dlpf_cfg: int | None = None
     smplrt_div: int | None = None
     kind: Kind = "auto"
     source: str = "upload"
+
+    @property
+    def file_units(self) -> Units | None:
+        """The units asked for, None for "auto" (the file's own)."""
+        return None if self.units == "auto" else self.units
 
     def chip(self) -> Mpu6050Settings | None:
         given = {n: getattr(self, n) for n in ("fs_sel", "afs_sel", "dlpf_cfg", "smplrt_div")
@@ -185,7 +192,7 @@ def analyze(raw: RawRecording, params: AnalyzeParams) -> dict[str, Any]:
                            [FieldError(detail="required: the recording states no rate", parameter="fs_hz",
                                        code="missing")])
     chip = params.chip()
-    units: Units = params.units or raw.units or "counts"
+    units: Units = params.file_units or raw.units or "counts"
     constant = _constant_column(data)
     if constant is not None:
         name = raw.columns[COLUMNS.index(constant)]
@@ -210,7 +217,7 @@ def analyze(raw: RawRecording, params: AnalyzeParams) -> dict[str, Any]:
 
 
 def analyze_body(body: bytes, content_type: str, params: AnalyzeParams) -> dict[str, Any]:
-    return analyze(parse_upload(body, content_type, params.units), params)
+    return analyze(parse_upload(body, content_type, params.file_units), params)
 
 
 def load_recording_file(path: str, units: Units | None = None) -> RawRecording:

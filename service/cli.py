@@ -6,7 +6,7 @@
     imutwin simulate SCENARIO -o FILE [--format json|csv|ndjson|npy|euroc|parquet] [--float-digits N]
                      [--seed N] [--progress|--no-progress]
     imutwin validate SCENARIO
-    imutwin analyze RECORDING [--fs-hz F] [--units counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
+    imutwin analyze RECORDING [--fs-hz F] [--units auto|counts|si] [--dlpf-cfg N --smplrt-div N] [-o REPORT]
                     [--plot FILE.png|FILE.svg] [--scenario-out FILE]
     imutwin campaign run SPEC --out DIR|URL [--scheduler tcp://HOST:8786] [--workers N] [--resume]
     imutwin campaign validate SPEC
@@ -220,7 +220,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                            dlpf_cfg=args.dlpf_cfg, smplrt_div=args.smplrt_div, kind=args.kind,
                            source=args.recording)
     try:
-        report = analyze(load_recording_file(args.recording, args.units), params)
+        report = analyze(load_recording_file(args.recording, params.file_units), params)
     except ProblemError as exc:
         _print_problem(exc, args.recording)
         return 2
@@ -419,8 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "output; EuRoC imu0/data.csv), or packaged:NAME")
     a.add_argument("--fs-hz", dest="fs_hz", type=float,
                    help="sample rate (default: the CSV's Fs line, else the time column)")
-    a.add_argument("--units", choices=("counts", "si"),
-                   help="raw counts or SI (default: what the column names say; counts for ax..gz)")
+    a.add_argument("--units", choices=("auto", "counts", "si"), default="auto",
+                   help="raw counts or SI (default auto: what the column names say; counts for ax..gz)")
     for flag, hi in (("fs-sel", 3), ("afs-sel", 3), ("dlpf-cfg", 7), ("smplrt-div", 255)):
         a.add_argument(f"--{flag}", dest=flag.replace("-", "_"), type=int, choices=range(hi + 1),
                        metavar=f"0..{hi}", help=f"{flag.upper().replace('-', '_')} when recorded")

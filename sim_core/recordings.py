@@ -114,7 +114,8 @@ def choose_layout(layouts: list[ColumnLayout], units: Units | None) -> ColumnLay
         if units is None or lay.units is None or lay.units == units:
             return lay
     have = ", ".join(f"{lay.form} ({lay.units})" for lay in layouts)
-    raise ValueError(f"units: the recording's columns are {have}, not {units}; leave units out to read them")
+    raise ValueError(f"units: the recording's columns are {have}, not {units}; "
+                     "units=auto reads them as they are")
 
 
 def rate_from_times(t_s: Array) -> float:

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 import anyio.to_thread
 from fastapi import APIRouter, Depends, Query, Request
 
-from service.analyze import UPLOAD_TYPES, AnalyzeParams, Kind, Units, analyze_body
+from service.analyze import UPLOAD_TYPES, AnalyzeParams, Kind, UnitsChoice, analyze_body
 from service.limits import read_body, require_content_type
 from service.routes import problem_responses
 from service.schemas.recording import RecordingUpload
@@ -59,9 +59,9 @@ async def analyze_recording_route(
     fs_hz: Annotated[float | None, Query(gt=0, le=100_000,
                                          description="sample rate, Hz (else the CSV's Fs line, else the "
                                                      "time column: t_s, EuRoC's #timestamp [ns])")] = None,
-    units: Annotated[Units | None, Query(description="counts (raw int16) or si (m/s^2, rad/s); default: what "
-                                                     "the column names say (imutwin's batch columns, EuRoC), "
-                                                     "counts for ax..gz")] = None,
+    units: Annotated[UnitsChoice, Query(description="auto (what the column names say: imutwin's batch "
+                                                     "columns, EuRoC; counts for ax..gz), counts (raw int16) "
+                                                     "or si (m/s^2, rad/s)")] = "auto",
     fs_sel: Annotated[int | None, Query(ge=0, le=3, description="gyro range code when recorded")] = None,
     afs_sel: Annotated[int | None, Query(ge=0, le=3, description="accel range code when recorded")] = None,
     dlpf_cfg: Annotated[int | None, Query(ge=0, le=7, description="DLPF_CFG when recorded")] = None,
