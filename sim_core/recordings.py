@@ -137,16 +137,17 @@ def rate_from_times(t_s: Array) -> float:
 
 
 def _read_columns(table: Array, layout: ColumnLayout, names: tuple[str, ...],
-                  first_line: int | None = None) -> tuple[Array, float | None]:
+                  first_line: int | None = None, want_rate: bool = True) -> tuple[Array, float | None]:
     """The (M, 6) columns of ``table`` (M, C) in ``layout``'s units and the time column's rate
-    (``first_line``: the file line of row 0, for messages)."""
+    (``first_line``: the file line of row 0, for messages; ``want_rate`` False: the rate is
+    known otherwise, the time column is not looked at)."""
     data = table[:, list(layout.indexes)] * np.asarray(layout.scales)
     bad = find_finite_violation(data, names)
     if bad is not None:
         line = f" (line {first_line + bad[0]})" if first_line is not None else ""
         raise ValueError(f"recording: data row {bad[0]}{line}, column {bad[1]}: NaN or infinite value")
     fs = None
-    if layout.time_index is not None:
+    if want_rate and layout.time_index is not None:
         fs = rate_from_times(table[:, layout.time_index] * layout.time_scale_s)
     return data, fs
 
@@ -211,8 +212,8 @@ def parse_recording_csv(text: str, units: Units | None = None) -> RawRecording:
             if arr.shape[1] < len(cells):
                 raise ValueError(f"recording: data has {arr.shape[1]} columns, header {len(cells)}")
             names = tuple(cells[j] for j in layout.indexes)
-            data, time_fs = _read_columns(arr, layout, names, first_line=i + 2)
             fs = _header_rate(header)
+            data, time_fs = _read_columns(arr, layout, names, first_line=i + 2, want_rate=fs is None)
             return RawRecording(fs_hz=fs if fs is not None else time_fs, data=data, header=header,
                                 units=layout.units, columns=names)
         if len(cells) >= 2 and cells[0]:

@@ -145,6 +145,8 @@ def test_time_column_must_increase():
         body = "t_s,ax,ay,az,gx,gy,gz\n" + "".join(f"{t},1,2,3,4,5,{t}\n" for t in (0, 1, 1, 2))
         r = c.post("/v1/recordings/analyze", content=body, headers={"Content-Type": "text/csv"})
     assert r.status_code == 422 and "must increase" in r.json()["detail"], r.text
+    # a stated rate wins and the time column is then not read (a file that analysed before still does)
+    assert parse_recording_csv("Fs,10\n" + body).fs_hz == 10.0
 
 
 def test_npy_batch_without_time_needs_a_rate():
