@@ -8,7 +8,8 @@ loop only moves bytes.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterator
+import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,11 +20,34 @@ from service.convert import (
     scenario_to_config,
     start_simulation,
 )
-from service.formats import MEDIA_TYPES, Encoder, Format, encoder_for
+from service.formats import FORMAT_TABLE, MEDIA_TYPES, Encoder, Format, encoder_for
 from service.prefetch import Prefetch
 from service.problems import FieldError, ProblemError, ScenarioError, scenario_problem
 from service.schemas.scenario import SCENARIO_VERSION, Scenario
 from sim_core import MODEL_VERSION
+
+# zlib level 1: measured on a full-field CSV batch, 45 % of the size at ~65 MB/s, where level 6
+# (zlib's default) gives 41 % at ~15 MB/s, slower than making the CSV: the fast level keeps
+# gzip from doubling a batch's CPU time for 4 % of the bytes (docs/api.md, "Batch formats").
+GZIP_LEVEL = 1
+
+
+def gzip_chunks(chunks: Iterable[bytes], level: int = GZIP_LEVEL) -> Iterator[bytes]:
+    """``chunks`` as one gzip stream (RFC 1952), compressed chunk by chunk where the chunks are
+    made (the worker thread Starlette pulls the iterator in, never the event loop). Each piece
+    ends in a zlib sync flush, so what the client has received so far always decodes; the
+    source is closed when this generator is (a client gone)."""
+    comp = zlib.compressobj(level, zlib.DEFLATED, 16 + zlib.MAX_WBITS)  # wbits 16+15: the gzip container
+    try:
+        for chunk in chunks:
+            out = comp.compress(chunk) + comp.flush(zlib.Z_SYNC_FLUSH)
+            if out:
+                yield out
+        yield comp.flush()
+    finally:
+        close = getattr(chunks, "close", None)
+        if callable(close):
+            close()
 
 
 @dataclass
@@ -33,6 +57,13 @@ class Batch:
     converted: ConvertedScenario
     n_samples: int
     producer: Prefetch[Any] | None = None
+    content_encoding: str | None = None
+
+    def gzip(self) -> None:
+        """Send the batch gzip-compressed (``Content-Encoding: gzip``)."""
+        if self.content_encoding is None:
+            self.chunks = gzip_chunks(self.chunks)
+            self.content_encoding = "gzip"
 
     def close(self) -> None:
         """Stop generating (a response that ended early: the client left or stopped reading).
@@ -57,10 +88,13 @@ class Batch:
             "X-Imutwin-Model-Version": MODEL_VERSION,
             "X-Imutwin-Samples": str(self.n_samples),
             "X-Imutwin-Output-Rate-Hz": repr(float(cfg.output_rate_hz)),
-            "Vary": "Accept",
+            "Vary": "Accept, Accept-Encoding",
         }
+        if self.content_encoding is not None:
+            h["Content-Encoding"] = self.content_encoding
         if fmt != "json":
-            h["Content-Disposition"] = f'attachment; filename="imutwin-{self.converted.seed}.{fmt}"'
+            h["Content-Disposition"] = (f'attachment; filename="imutwin-{self.converted.seed}'
+                                        f'{FORMAT_TABLE[fmt].suffix}"')
         return h
 
 
@@ -109,6 +143,7 @@ def prepare_batch(
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
     max_trajectory_rows: int | None = None,
+    float_digits: int | None = None,
 ) -> Batch:
     """Convert, check the sample limit, start the simulation and compute its first block
     (so that a scenario the core refuses is a 422 before any byte of the batch is sent)."""
@@ -138,7 +173,7 @@ def prepare_batch(
     except ValueError as exc:  # a ScenarioError, or the core's (non-finite samples: block_error)
         raise scenario_problem(block_error(exc)) from None
     blocks = Prefetch(itertools.chain([] if first is None else [first], sim.blocks()))
-    enc = encoder_for(fmt, conv.output, n, batch_meta(conv))
+    enc = encoder_for(fmt, conv.output, n, batch_meta(conv), float_digits)
     return Batch(chunks=enc.stream(blocks, on_block=on_samples), encoder=enc, converted=conv, n_samples=n,
                  producer=blocks)
 
@@ -151,9 +186,11 @@ def parse_and_prepare(
     max_json_bytes: int | None = None,
     on_samples: Callable[[int], None] | None = None,
     max_trajectory_rows: int | None = None,
+    float_digits: int | None = None,
 ) -> Batch:
     return prepare_batch(parse_scenario(body), fmt, max_samples=max_samples, max_json_bytes=max_json_bytes,
-                         on_samples=on_samples, max_trajectory_rows=max_trajectory_rows)
+                         on_samples=on_samples, max_trajectory_rows=max_trajectory_rows,
+                         float_digits=float_digits)
 
 
 __all__ = ["MEDIA_TYPES", "Batch", "batch_meta", "convert", "parse_and_prepare", "prepare_batch"]
