@@ -1,7 +1,7 @@
 asyncapi: 3.0.0
 info:
   title: imutwin WebSocket API
-  version: 0.1.0
+  version: 0.2.0
   description: |
     The imutwin service seen from its WebSocket side: **sample streams** (`/v1/streams`) and
     **register-level devices** (`/v1/devices/{chip}`). The REST side is `openapi/openapi.json`

@@ -4,4 +4,4 @@ No web code lives here: sim_core imports only the standard library, numpy, scipy
 (the compiled kernels, docs/adr/0004-compiled-kernels.md).
 """
 
-MODEL_VERSION = "0.1.0"
+MODEL_VERSION = "0.2.0"  # 0.2.0: 2 048-sample generation blocks (ADR 0001, "Revised")

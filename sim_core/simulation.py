@@ -9,7 +9,10 @@ Pipeline per block (docs/chip.md, "The chain"):
 Blocks are always cut the same way (:func:`block_samples` output samples), whatever the
 consumer asks for, and every random draw is keyed by ``(stream, block_index, seed)``; so a
 batch, a stream, and any sequence of ``read(n)`` calls give the same samples bit for bit,
-in this process or another.
+in this process or another. The last block of a run is computed only as far as the run
+goes (rounded up to :func:`block_granule`): every stage is causal and each key's draws are
+a prefix of the full block's, so it is the full block's beginning, bit for bit, and a run's
+samples are the beginning of any longer run's (docs/adr/0001-blocks-and-randomness.md).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ Engine = Literal["compiled", "numpy"]
 """``compiled``: the numba kernels of :mod:`sim_core.kernels` (the default);
 ``numpy``: the readable reference path the kernels are tested against."""
 
-FINE_BLOCK_TARGET = 32768  # internal samples per generation block, about (fits in cache, amortises calls)
+FINE_BLOCK_TARGET = 2048  # internal samples per generation block, about (ADR 0001, "Revised": measured)
 
 
 def block_samples(decimation: int) -> int:
@@ -48,6 +51,17 @@ def block_samples(decimation: int) -> int:
     accel at 1/8 of it, slow noise at 1/64) has whole samples in every block.
     """
     return max(512, (FINE_BLOCK_TARGET // decimation) // 512 * 512)
+
+
+def block_granule(decimation: int, accel_ratio: int) -> int:
+    """Output samples a short last block is rounded up to: the fewest whose internal samples
+    give whole slow-noise samples (64 per slow sample) on both internal grids, the gyro's
+    and the accel's (``accel_ratio`` times coarser). ``block_samples(decimation)`` is a
+    multiple of it for every sampler the core has (checked by ``Simulation``)."""
+    fine = math.lcm(64 * accel_ratio, decimation)
+    return fine // decimation
+
+
 MAX_SEED = 2**63 - 1
 
 _STREAM_ACCEL = 100
@@ -319,6 +333,9 @@ class Simulation:
         self._fine_block = self.block_samples * self._decim
         if self._fine_block % self._ratio or (self._fine_block // self._ratio) % 64:
             raise ValueError("sampler rates do not fit the generation block")  # pragma: no cover
+        self._granule = block_granule(self._decim, self._ratio)
+        if self.block_samples % self._granule:
+            raise ValueError("sampler rates do not fit the generation block")  # pragma: no cover
         fs_g = s.gyro_rate_hz
         self._fs_fine_true = fs_g * s.clock_scale
         imu = config.imu
@@ -398,7 +415,7 @@ class Simulation:
 
     def _sensors(self, key: int, omega_s: Array, f_s: Array, dtemp: Array) -> tuple[Array, Array]:
         """Measured gyro (Bf, 3) and accel (Bf / ratio, 3): error model plus noise."""
-        cfg, bf, r = self.config, self._fine_block, self._ratio
+        cfg, bf, r = self.config, omega_s.shape[0], self._ratio
         if self.engine == "numpy":
             gyro = apply_gyro_errors(cfg.imu.gyro, omega_s, f_s, dtemp, self.turn_on_bias_rad_s)
             gn, self._gyro_state = self._gyro_noise.block(self._gyro_state, key, bf, self.seed)
@@ -425,11 +442,20 @@ class Simulation:
             np.zeros((3, 3)), dtemp)
         return gyro, accel
 
+    def block_length(self, j: int) -> int:
+        """Output samples computed for block ``j``: ``block_samples``, or for the last block
+        what the run still needs rounded up to the granule (the rest is never computed)."""
+        left = self.n_samples - j * self.block_samples
+        g = self._granule
+        return min(self.block_samples, -(-left // g) * g)
+
     def _next_block(self) -> SampleBlock:
         cfg, j = self.config, self._block_index
-        bf, d = self._fine_block, self._decim
+        d = self._decim
+        nb = self.block_length(j)  # output samples computed (the block's beginning when short)
+        bf = nb * d
         key = self._key_base + j
-        fine_idx = j * bf + np.arange(bf)
+        fine_idx = j * self._fine_block + np.arange(bf)
         t_fine = self._t0_s + fine_idx / self._fs_fine_true
         q_fine, omega_s, f_s = self._kinematics(t_fine)
         temp = cfg.temperature.at(t_fine)
@@ -439,7 +465,7 @@ class Simulation:
         g_add = a_add = None
         rec = cfg.imu.recording
         if rec is not None:
-            a_add, g_add = rec.playback(self._playback_offset, index0, self.block_samples)
+            a_add, g_add = rec.playback(self._playback_offset, index0, nb)
         _check_finite(index0, (("q_nb", q_fine), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
                                ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
         compiled = self.engine == "compiled"
@@ -453,7 +479,7 @@ class Simulation:
         dig, self._sampler_state = cfg.sampling.digitise(
             self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled)
         self._block_index += 1
-        idx = index0 + np.arange(self.block_samples)
+        idx = index0 + np.arange(nb)
         q = keep(q_fine)
         if compiled:
             from sim_core import kernels
@@ -483,7 +509,7 @@ class Simulation:
             temp_counts=dig.temp_counts,
         )
         remaining = self.n_samples - index0
-        return block if remaining >= self.block_samples else block.slice(0, remaining)
+        return block if remaining >= nb else block.slice(0, remaining)
 
     def blocks(self) -> Iterator[SampleBlock]:
         """The remaining generation blocks (the last one may be short)."""

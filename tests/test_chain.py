@@ -171,7 +171,11 @@ def test_fast_path_matches_full_chain_statistically():
         np.testing.assert_allclose(b.std(axis=0), a.std(axis=0), rtol=0.04)
         ra = overlapping_adev(a, 100.0, taus_s=np.array([0.01, 0.1, 1.0, 10.0]))
         rb = overlapping_adev(b, 100.0, taus_s=np.array([0.01, 0.1, 1.0, 10.0]))
-        np.testing.assert_allclose(rb.adev.mean(axis=1), ra.adev.mean(axis=1), rtol=0.10)
+        # tolerance per tau from the estimates' spread: overlapping ADEV of 30 000 samples has
+        # ~43 degrees of freedom at 10 s (11 % each, 15 % for the ratio of two, 9 % for the
+        # mean over 3 axes: 0.27 is 3 sigma), hundreds below 1 s (0.10 is > 3 sigma there)
+        rel = np.abs(rb.adev.mean(axis=1) / ra.adev.mean(axis=1) - 1.0)
+        assert np.all(rel <= np.array([0.10, 0.10, 0.10, 0.27])), rel
     # the counts' scale and the truth are the same chain's
     np.testing.assert_array_equal(fast.f_true_m_s2, full.f_true_m_s2)
 

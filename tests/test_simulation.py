@@ -18,6 +18,7 @@ from sim_core.simulation import (
     SampleBlock,
     Simulation,
     SimulationConfig,
+    block_granule,
     block_samples,
     run,
 )
@@ -47,9 +48,9 @@ def _all_arrays(b: SampleBlock):
 
 @pytest.mark.parametrize("chunk", [1, 7, 1000])
 def test_reads_of_any_size_equal_the_batch_bit_for_bit(chunk):
-    cfg = _config()
+    cfg = _config(duration_s=25.3)  # 5 060 samples: two whole 2 048-sample blocks and a short one
     batch = run(cfg, seed=42)
-    assert batch.n == math.floor(5.3 * 200)
+    assert batch.n == math.floor(25.3 * 200)
     sim = Simulation(cfg, seed=42)
     parts = []
     while (b := sim.read(chunk)) is not None:
@@ -164,4 +165,27 @@ def test_bad_seed_and_duration():
 
 def test_block_sizes():
     # part of the reproducibility contract: changing them changes every seeded result
-    assert [block_samples(d) for d in (1, 8, 80, 256)] == [32768, 4096, 512, 512]
+    # (ADR 0001, "Revised": 2 048 internal samples since model 0.2.0)
+    assert [block_samples(d) for d in (1, 2, 8, 80, 256)] == [2048, 1024, 512, 512, 512]
+    # a short last block is rounded up to whole slow-noise samples on both internal grids:
+    # 64 internal samples per slow sample, the accel grid 8x coarser at DLPF_CFG 0
+    assert [block_granule(d, r) for d, r in ((1, 1), (8, 8), (80, 8), (1, 8), (3, 1))] == [64, 64, 32, 512, 64]
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_run_is_the_beginning_of_a_longer_run_bit_for_bit(engine):
+    # the last block is computed only as far as the run goes; every stage is causal and each
+    # key's draws are a prefix of the full block's, so it equals the full block's beginning
+    long = run(_config(duration_s=25.3), seed=5, engine=engine)
+    for duration_s in (0.5, 5.3, 10.24, 20.5):  # inside the first block, on a block edge, in the third
+        short = run(_config(duration_s=duration_s), seed=5, engine=engine)
+        for x, y in zip(_all_arrays(short), _all_arrays(long), strict=True):
+            np.testing.assert_array_equal(x, y[:short.n])
+
+
+def test_a_short_run_computes_about_its_own_length():
+    # 1 s at 1 kHz: 1 000 samples computed as 1 024 (16 granules of 64), not a 2 048 block
+    sim = Simulation(_config(duration_s=1.0, fs=1000.0), seed=0)
+    assert sim.block_samples == 2048 and sim.block_length(0) == 1024
+    b = sim.read_block()
+    assert b is not None and b.n == 1000 and sim.read_block() is None
