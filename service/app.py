@@ -19,6 +19,7 @@ from starlette.middleware.cors import CORSMiddleware
 from starlette.requests import ClientDisconnect
 
 from service.auth import ApiKeyMiddleware, ApiKeys, cors_options, redact_keys_in_logs
+from service.convert import warm_core
 from service.metrics import CLIENT_CLOSED, MetricsMiddleware
 from service.problems import PROBLEM_JSON, FieldError, ProblemError
 from service.routes import (
@@ -146,6 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
+        await anyio.to_thread.run_sync(warm_core)  # the first stream's start waits for no import
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:

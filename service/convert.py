@@ -531,6 +531,17 @@ def scenario_to_config(doc: Scenario) -> ConvertedScenario:
                              output=output_spec(doc.output, chip=doc.sensor.sampling != "ideal"))
 
 
+def warm_core() -> None:
+    """What the first block in a process would pay, paid now (blocking: run it in a thread):
+    the compiled kernels loaded (sim_core.kernels.warm) and one block of the default chip
+    scenario, which imports scipy's filter design (~0.15-0.3 s measured here, once)."""
+    from sim_core import kernels
+
+    kernels.warm()
+    conv = scenario_to_config(validate_scenario({"version": 1, "duration_s": 0.01}))
+    Simulation(conv.config, seed=conv.seed).read_block()
+
+
 def start_simulation(converted: ConvertedScenario) -> Simulation:
     """A Simulation of the converted scenario (ValueErrors from the core -> ScenarioError)."""
     with at(""):

@@ -156,8 +156,9 @@ def test_chain_blocks_hold_no_internal_rate_arrays():
 def test_run_allocates_the_output_once():
     # 300 000 samples. The output is 176 bytes per sample in float64 (9 fields), 88 in float32;
     # beside it a run holds one generation block while it works (32 768 samples before model
-    # 0.2.0, measured 13 MB, about 40 arrays of 32 768 x 3; 2 048 now), so 24 MiB of slack. The old run() kept every block
-    # and then concatenated them: 360 bytes per sample measured, 108 MB here, over the bound.
+    # 0.2.0, measured 13 MB, about 40 arrays of 32 768 x 3; 2 048 now), so 24 MiB of slack.
+    # The old run() kept every block and then concatenated them: 360 bytes per sample
+    # measured, 108 MB here, over the bound.
     cfg = SimulationConfig(duration_s=300.0, sampling=IdealSampling(fs_hz=1000.0), imu=EVERY_TERM,
                            motion=Motion(attitude=SINES))
     run(cfg, seed=0, dtype=np.float32, engine="compiled")  # kernels and imports out of the measurement

@@ -169,7 +169,8 @@ def test_block_sizes():
     assert [block_samples(d) for d in (1, 2, 8, 80, 256)] == [2048, 1024, 512, 512, 512]
     # a short last block is rounded up to whole slow-noise samples on both internal grids:
     # 64 internal samples per slow sample, the accel grid 8x coarser at DLPF_CFG 0
-    assert [block_granule(d, r) for d, r in ((1, 1), (8, 8), (80, 8), (1, 8), (3, 1))] == [64, 64, 32, 512, 64]
+    pairs = ((1, 1), (8, 8), (80, 8), (1, 8), (3, 1))
+    assert [block_granule(d, r) for d, r in pairs] == [64, 64, 32, 512, 64]
 
 
 @pytest.mark.parametrize("engine", ["compiled", "numpy"])

@@ -4,16 +4,23 @@ Generation and sending are separate. A stream's :class:`FrameSource` reads whole
 blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the blocks the
 batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
 columns it sends (:class:`~service.ws.frames.ColumnBuffer`) and encodes frames from them.
-All of that runs in **one** generation thread per app (an ``anyio`` capacity limiter of 1),
-driven by the :class:`StreamEngine`'s pump. Each round (at most every ``PUMP_INTERVAL_S``,
-at once when a queue ran dry) the pump takes the streams that asked since the last round
-(every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops up every half-empty
-queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order of need: the next
-block of a stream about to run out, a new stream's first block (its ``start`` message waits
-for it), the next blocks of the others. Scenario conversion for new streams runs in a
-second, admission thread, so a crowd of clients starting at once delays only their own
-start messages, never the running streams. One generation thread keeps the event loop's
-share of the GIL predictable; numpy does the arithmetic a block at a time.
+Running streams are served by **one** generation thread per app (an ``anyio`` capacity
+limiter of 1), driven by the :class:`StreamEngine`'s pump. Each round (at most every
+``PUMP_INTERVAL_S``, at once when a queue ran dry) the pump takes the streams that asked
+since the last round (every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops
+up every half-empty queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order
+of need (the next block of the stream about to run out first). One generation thread keeps
+the event loop's share of the GIL predictable; the compiled kernels do the arithmetic a
+block at a time.
+
+A new stream is **admitted** beside the pump, in up to ``ADMISSION_THREADS`` threads of its
+own: scenario conversion, the first block and the first queue of frames (:func:`admit_stream`)
+all happen there, and the stream joins the pump already started. So ``start`` waits for its
+own ~2 ms of work and nothing else: not for the pump's round, nor for the other new streams
+one at a time (issue 10 measured p50 31 s for 200 clients starting together when the first
+blocks, 32 768 samples each, went through the pump; docs/adr/0001-blocks-and-randomness.md,
+"Revised"). Two threads because the kernels release the GIL (two cores' worth of first
+blocks at once) while the Python parts of admission take turns with the event loop.
 
 Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
 fills it past that, so a client that reads slowly holds at most a queue of frames, one
@@ -59,7 +66,8 @@ log = logging.getLogger("imutwin.streams")
 
 MIN_LEAD_S = 2.0
 MAX_LEAD_S = 120.0
-WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 25 ms at 1 kHz)
+WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
+ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -73,7 +81,7 @@ HIST_BATCH = 16  # frames' lateness counted locally before it goes to the shared
 class FrameSource:
     """The generation side of one stream: simulation blocks -> wire columns -> frames.
 
-    Used by one thread at a time (the engine's worker, or the start job before that).
+    Used by one thread at a time (the admission thread that starts it, then the pump's).
     """
 
     def __init__(self, sim: Simulation, columns: Sequence[WireColumn], fmt: FrameFormat,
@@ -96,10 +104,6 @@ class FrameSource:
         return self.next_seq >= self.n_frames
 
     @property
-    def started(self) -> bool:
-        return self.blocks > 0
-
-    @property
     def generated_all(self) -> bool:
         return self.sim.done
 
@@ -117,6 +121,17 @@ class FrameSource:
         self._on_samples(block.n)
         self.block_seconds = time.perf_counter() - t
         return True
+
+    def prime(self, max_frames: int) -> list[Frame]:
+        """The first block and up to ``max_frames`` first frames (admission); a scenario the
+        core refuses at its first block (a ValueError: non-finite samples) is a CloseRequest
+        naming the part of the scenario at fault."""
+        try:
+            self.generate()
+        except ValueError as exc:
+            problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
+            raise CloseRequest.from_problem(problem) from None
+        return self.produce(max_frames, 0)
 
     def _rows(self, need: int) -> None:
         while self.buffer.rows < need:
@@ -247,7 +262,6 @@ class Stream:
         self._waiter: asyncio.Future[None] | None = None
         # worker <-> loop (plain attributes: ints and bools are read whole)
         self.in_flight = False
-        self.primed: asyncio.Future[None] | None = None
         self.skip_until = 0
         self.closed = False
         self.failed: BaseException | None = None
@@ -286,15 +300,9 @@ class Stream:
         rows = self.source.rows_ahead() + len(self.queue) * self.plan.options.samples_per_frame
         return rows / (self.plan.rate_hz * self.plan.speed)
 
-    def deliver(self, frames: list[Frame], error: BaseException | None, primed: bool = False) -> None:
+    def deliver(self, frames: list[Frame], error: BaseException | None) -> None:
         if self.closed:
             return
-        p = self.primed
-        if primed and p is not None and not p.done():
-            if error is not None:
-                p.set_exception(error)
-                return
-            p.set_result(None)
         if error is not None:
             self.failed = error
         self.queue.extend(frames)
@@ -514,8 +522,7 @@ def _resolve(fut: asyncio.Future[None]) -> None:
 
 # ---------------------------------------------------------------------------------- engine
 
-TOPUP, PRIME, PREFETCH = 0, 1, 2
-PRIME_PRIORITY_S = 1.0  # a new stream's first block ranks like a running one with 1 s of data left
+TOPUP, PREFETCH = 0, 2
 Job = tuple[Stream, int, int]  # (stream, kind, frames wanted)
 Result = tuple[Stream, int, list[Frame], BaseException | None]  # kind -1: postponed
 
@@ -547,13 +554,13 @@ class StreamEngine:
             self._wake = asyncio.Event()
             self._wake_urgent = asyncio.Event()
             self._limiter = anyio.CapacityLimiter(1)
-            self._admission = anyio.CapacityLimiter(1)
+            self._admission = anyio.CapacityLimiter(ADMISSION_THREADS)
             self._pump = None
         return loop
 
     async def admit(self, fn: Callable[[], Any]) -> Any:
-        """Run a stream's preparation (scenario conversion) in the admission thread: one at a
-        time, beside the generation thread, so a crowd of starts never delays running streams."""
+        """Run a stream's admission (:func:`admit_stream`: conversion, first block, first
+        queue) in one of the admission threads, beside the generation thread."""
         self._bind()
         assert self._admission is not None
         return await anyio.to_thread.run_sync(fn, limiter=self._admission)
@@ -568,17 +575,16 @@ class StreamEngine:
             if self._wake_urgent is not None:
                 self._wake_urgent.set()
 
-    async def start(self, stream: Stream) -> None:
-        """Register the stream and wait until the pump has generated its first block and
-        queue (raises the CloseRequest of a scenario the core refuses)."""
+    def start(self, stream: Stream, first_frames: list[Frame]) -> None:
+        """Register an admitted stream (its first block made, ``first_frames`` queued) with
+        the pump, which keeps its queue and blocks coming from now on."""
         loop = self._bind()
-        stream.primed = loop.create_future()
+        stream.deliver(first_frames, None)
         self._streams.add(stream)
         if self._pump is None or self._pump.done():
             self._pump = loop.create_task(self._run_pump(), name="imutwin-stream-pump")
             self._pump.add_done_callback(self._pump_ended)
-        self.request(stream, urgent=True)
-        await stream.primed
+        self.request(stream)
 
     def _pump_ended(self, task: asyncio.Task[None]) -> None:
         """A pump that died (a bug) must not leave streams waiting: they fail (1011)."""
@@ -587,7 +593,7 @@ class StreamEngine:
         exc = task.exception()
         log.error("the stream pump failed", exc_info=exc)
         for s in list(self._streams):
-            s.deliver([], RuntimeError("the stream generator failed"), primed=True)
+            s.deliver([], RuntimeError("the stream generator failed"))
             s.failed = s.failed or RuntimeError("the stream generator failed")
 
     def remove(self, stream: Stream) -> None:
@@ -609,21 +615,18 @@ class StreamEngine:
             if s.in_flight:  # busy in the round that just ended? look again next round
                 self._dirty.add(s)
                 continue
-            if not s.source.started:
-                blocks.append((s, PRIME, s.capacity))
-                continue
             want = s.frames_wanted()
             if want:
                 topups.append((s, TOPUP, want))
             if not s.source.generated_all and s.data_left_s() < lead:
                 blocks.append((s, PREFETCH, 0))
         topups.sort(key=lambda j: j[0].time_to_dry_s())
-        blocks.sort(key=lambda j: PRIME_PRIORITY_S if j[1] == PRIME else j[0].data_left_s())
+        blocks.sort(key=lambda j: j[0].data_left_s())
         return topups, blocks
 
     def _work(self, topups: list[Job], blocks: list[Job]) -> list[Result]:
-        """One pump round, in the generation thread: every top-up, then blocks (new streams'
-        first ones and next ones ahead of need) in order of need for about WORK_BUDGET_S."""
+        """One pump round, in the generation thread: every top-up, then next blocks ahead of
+        need, in order of need, for about WORK_BUDGET_S."""
         out: list[Result] = []
         for s, kind, want in topups:
             if s.closed:  # the client left while the round was planned
@@ -636,7 +639,7 @@ class StreamEngine:
                 out.append((s, kind, [], exc))
             time.sleep(0)  # let the event loop take the GIL back after each stream (no convoy)
         end = time.perf_counter() + WORK_BUDGET_S
-        for i, (s, kind, want) in enumerate(blocks):
+        for i, (s, kind, _) in enumerate(blocks):
             if i and time.perf_counter() > end:
                 out += [(s, -1, [], None) for s, _, _ in blocks[i:]]  # not this round: the next
                 break
@@ -647,11 +650,9 @@ class StreamEngine:
                 s.source.generate()
                 self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
                                  else s.source.block_seconds)
-                frames = s.source.produce(want, 0) if kind == PRIME else []
-                out.append((s, kind, frames, None))
-            except ValueError as exc:  # the core refused the scenario at its first block
-                err = block_error(exc)
-                problem = nest_problem(scenario_problem(err), "/scenario")
+                out.append((s, kind, [], None))
+            except ValueError as exc:  # the core refused a later block (non-finite samples)
+                problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
                 out.append((s, kind, [], CloseRequest.from_problem(problem)))
             except Exception as exc:
                 log.exception("stream %s: generation failed", s.plan.stream_id)
@@ -687,7 +688,7 @@ class StreamEngine:
                     if kind < 0:
                         self._dirty.add(s)
                     else:
-                        s.deliver(frames, err, primed=kind == PRIME)
+                        s.deliver(frames, err)
             if self._urgent:
                 continue
             pause = t_round + PUMP_INTERVAL_S - loop.time()  # rounds gather requests ...

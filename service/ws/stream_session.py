@@ -2,11 +2,12 @@
 
 Timeline: the client sends ``start`` (scenario + options) within ``START_TIMEOUT_S``; the
 server validates it, converts the scenario, generates the first block and the first queue
-of frames in the generation thread, answers ``start`` and sends ``data`` frames on schedule
-(:class:`~service.ws.engine.Stream`) while a second task reads ``pause``/``resume``/``stop``/
-``ping``, and a watchdog gives up on a client whose socket has not taken a message for
-``STALL_TIMEOUT_S``. The stream ends with ``end`` and close 1000, or an ``error`` message
-and close 1008/1009/1011; a client that disconnects just frees everything.
+of frames in an admission thread (``StreamEngine.admit``), answers ``start`` and sends
+``data`` frames on schedule (:class:`~service.ws.engine.Stream`) while a second task
+reads ``pause``/``resume``/``stop``/``ping``, and a watchdog gives up on a client whose
+socket has not taken a message for ``STALL_TIMEOUT_S``. The stream ends with ``end`` and
+close 1000, or an ``error`` message and close 1008/1009/1011; a client that disconnects just
+frees everything.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from service.ws.common import (
     watchdog,
 )
 from service.ws.engine import FrameSource, Stream, StreamEngine, StreamPlan
-from service.ws.frames import binary_layout, wire_columns
+from service.ws.frames import Frame, binary_layout, wire_columns
 from service.ws.messages import (
     DEFAULT_QUEUE_SPAN_S,
     MAX_FRAME_BYTES,
@@ -78,9 +79,10 @@ def frame_bytes_estimate(columns: Any, fmt: str, n: int) -> int:
 
 def prepare(
     scenario: Scenario, options: StreamOptions, settings: Settings, metrics: Metrics
-) -> tuple[StreamPlan, FrameSource]:
-    """Validate against the limits, convert the scenario and set up its simulation (the
-    engine's admission thread runs this; the pump then generates the first block)."""
+) -> tuple[StreamPlan, FrameSource, list[Frame]]:
+    """Validate against the limits, convert the scenario, set up its simulation and make its
+    first block and first queue of frames (an admission thread of the engine runs this; the
+    pump takes over from there)."""
     if scenario.duration_s > settings.max_stream_duration_s:
         detail = f"{scenario.duration_s:g} s; streams last at most {settings.max_stream_duration_s:g} s here"
         raise CloseRequest.from_problem(ProblemError(
@@ -122,7 +124,7 @@ def prepare(
     plan = StreamPlan(stream_id=uuid.uuid4().hex, converted=conv, options=options, columns=columns,
                       n_samples=sim.n_samples, rate_hz=rate, n_frames=source.n_frames, queue_frames=queue,
                       frame_bytes=fbytes)
-    return plan, source
+    return plan, source, source.prime(queue)
 
 
 def start_message(plan: StreamPlan) -> dict[str, Any]:
@@ -187,12 +189,12 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
                  farewell: ShutdownMessage) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
-    plan, source = await engine.admit(partial(prepare, scenario, options, settings, metrics))
+    plan, source, first_frames = await engine.admit(partial(prepare, scenario, options, settings, metrics))
     send = Sender(websocket)
     stream = Stream(plan, source, send, metrics, engine.request)
     outcome: dict[str, Any] = {}
     try:
-        await engine.start(stream)  # the first block and queue, from the generation thread
+        engine.start(stream, first_frames)  # the pump keeps it going from here
         await send(orjson.dumps(start_message(plan)).decode())
         farewell["end"] = lambda: orjson.dumps(stream.end_message("shutdown")).decode()
         async with anyio.create_task_group() as tg:
