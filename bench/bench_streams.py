@@ -1,39 +1,39 @@
-"""WebSocket stream speed: many real-time streams on one worker (figures printed, not asserted).
+"""WebSocket streams in crowds: time to start, steady-state lateness, loss and memory per stream
+(figures printed next to their targets, not asserted).
 
-The server (``imutwin``'s app under uvicorn, one worker, the service's WebSocket options)
-runs in a subprocess; the clients run in this process (asyncio, the ``websockets`` client,
-one connection each), on the same machine. Every figure is printed next to its target and
-next to two references measured in the same run:
+The server is ``imutwin serve`` in a subprocess (``--workers N`` passed through: the server
+``uvicorn_options(settings)`` builds, guarded protocol and all), with the stream limits raised
+for the run through ``IMUTWIN_*``. The clients run in ``--client-procs`` processes of their
+own (asyncio, the ``websockets`` client, one connection each), so the client script is not
+what limits 1,000 streams; everything is on this machine, on 127.0.0.1. Phases, each printed
+as it ends:
 
-* the **per-connection baseline**: one task per connection that reads
-  ``Simulation.read(samples_per_frame)`` in a worker thread per frame and sleeps to each
-  deadline (deadlines from the start, so no drift): the design the issue measured;
-* the **floor**: a raw ASGI app (no framework, no generation) sending a prebuilt frame of the
-  same size on the same schedule: what uvicorn, the kernel, this client and this machine
-  allow now. No design can be much better than the floor.
+1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
+   sending ``start`` to the ``start`` message (target <= 100 ms);
+2. **crowd**: ``--crowd`` clients connect, then send ``start`` at the same instant: the same
+   time to start, p50/p99/max (target p99 <= 1 s), and every sample of their short streams;
+3. **steady state**: ``--clients`` streams of ``--duration`` s (long enough for many
+   generation blocks each: 2 048 samples, 2 s at 1 kHz) started together, on a fresh server;
+   lateness p50/p99/max over the window in which every stream was open, samples lost, server
+   CPU, and the server's memory per stream (RSS of the server's process tree, median over that
+   window, minus its RSS before the streams, divided by the streams);
+4. the **floor**: the same clients against a raw ASGI app under plain uvicorn (``--workers N``
+   too) sending a prebuilt binary frame of the same size on the same schedule: no framework,
+   no generation. What uvicorn, the kernel, these clients and this machine allow now; the
+   engine's figures are printed as ratios to it (target: p99 <= 2x the floor, zero lost).
 
-The machine's own scheduling noise is printed first and last (how late a 1 ms sleep wakes
-in a lone thread): on a shared virtual machine, stalls of 100 ms or more every second or
-two put a p99 of tens of milliseconds out of reach of anything, and the floor shows it.
+Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (first_sample +
+n) / rate``, ``t0`` the arrival of the ``start`` message. Lost: expected minus received (gaps,
+and what had not arrived ``RUN_SLACK_S`` after the streams should have ended). The machine's
+scheduling noise (how late a 1 ms sleep wakes in a lone thread) and the load average are
+printed first and last: on a shared machine they bound every figure.
 
-Lateness is measured by the client: arrival time minus the frame's deadline, ``t0 +
-(first_sample + n) / rate`` with ``t0`` the start message's arrival. The engine also reports
-its own view (each stream's ``end`` message: send time against the deadline). Streams start
-one after another (the server generates each one's first block before answering), so each
-run lasts until every client has started plus a full window, and the figures count only
-frames that arrived while every stream was open ("all open"). Lost samples: expected minus received
-(gaps, and what had not arrived when the run ended, ``RUN_SLACK_S`` after the streams
-should have).
+The target run (issue 10; the lead's command, ~4 minutes on a quiet machine)::
 
-Targets (the WebSocket issue): 500 concurrent 1 kHz streams, frames of at most 50 ms, p99
-lateness <= 50 ms and no lost samples; one 8 kHz stream, p99 <= 10 ms. permessage-deflate
-collapses JSON streaming (the issue measured p99 5.5 s at 100 clients): shown with
-``?deflate=1`` against the default (off).
+    python bench/bench_streams.py --workers 2 --clients 1000 --duration 60
 
-Run: ``python bench/bench_streams.py`` (about 7 minutes), ``--quick`` (200 clients, 15 s
-streams), ``--grid`` (also the issue's per-connection points: 100 and 300 clients of
-10-sample frames, 300 and 1000 of 50-sample frames). ``BENCH_GC_FREEZE=1`` runs the servers
-with ``gc.freeze()`` after startup (shorter full collections).
+``--quick`` (200 clients, 20 s, 1 worker) for development; ``--workers 1 --clients K`` to see
+what one worker holds (the ``max_streams`` default follows it, docs/api.md).
 """
 
 from __future__ import annotations
@@ -42,92 +42,37 @@ import argparse
 import asyncio
 import json
 import math
+import multiprocessing as mp
 import os
 import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fastapi import WebSocket, WebSocketDisconnect  # module level: FastAPI resolves the annotation here
 
+ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_1K: dict[str, Any] = {
     # a typical driver setting: DLPF_CFG 3 (44 Hz), SMPLRT_DIV 0 -> 1 kHz
-    "version": 1, "duration_s": 30.0, "seed": 0, "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 0}},
+    "version": 1, "duration_s": 60.0, "seed": 0, "sensor": {"chip": {"dlpf_cfg": 3, "smplrt_div": 0}},
     "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 10.0}},
 }
-SCENARIO_8K: dict[str, Any] = {"version": 1, "duration_s": 8.0, "seed": 0}  # power-on: 8 kHz
-RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as missing
+FRAME_SAMPLES = 50  # 50 ms frames at 1 kHz
+RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as lost
+STARTUP_S = 60.0  # a server's start (imports, numba cache, workers) on a busy machine
 
 
-# --------------------------------------------------------------------------- the servers
-
-def baseline_app() -> Any:
-    """One task per connection: sim.read(F) in a worker thread per frame, encode, sleep to
-    the deadline, send. Same start message and frame formats as the service."""
-    import anyio.to_thread
-    import orjson
-    from fastapi import FastAPI
-
-    from service.batch import convert
-    from service.ws.frames import ColumnBuffer, encode_binary, encode_json, wire_columns
-    from service.ws.messages import parse_start
-    from sim_core.simulation import Simulation
-
-    app = FastAPI()
-
-    @app.websocket("/v1/streams")
-    async def stream(websocket: WebSocket) -> None:
-        await websocket.accept()
-        scenario, o = parse_start(json.loads(await websocket.receive_text()))
-        conv = convert(scenario)
-        sim = Simulation(conv.config, seed=conv.seed)
-        cols = wire_columns(conv.output, o.format, o.binary_float)
-        rate, f = conv.config.output_rate_hz, o.samples_per_frame
-        speed = o.speed if o.pace == "realtime" else math.inf
-        try:
-            await _baseline_stream(websocket, o, sim, cols, rate, f, speed)
-        except WebSocketDisconnect:  # the run ended: the client went
-            pass
-
-    async def _baseline_stream(websocket: WebSocket, o: Any, sim: Any, cols: Any, rate: float, f: int,
-                               speed: float) -> None:
-        await websocket.send_text(orjson.dumps({
-            "type": "start", "output_rate_hz": rate, "n_samples": sim.n_samples, "samples_per_frame": f,
-            "speed": o.speed, "columns": [c.describe() for c in cols]}).decode())
-        loop = asyncio.get_running_loop()
-        t0, seq, first = loop.time(), 0, 0
-        mask = (1 << len(cols)) - 1
-        while True:
-            block = await anyio.to_thread.run_sync(sim.read, f)
-            if block is None:
-                break
-            buf = ColumnBuffer(cols)
-            buf.append(block)
-            names = buf.names()
-            parts = buf.take(block.n)
-            last = first + block.n >= sim.n_samples
-            if o.format == "binary":
-                await asyncio.sleep(max(0.0, t0 + (first + block.n) / (rate * speed) - loop.time()))
-                await websocket.send_bytes(encode_binary(seq, first, parts, block.n, last, mask))
-            else:
-                text = encode_json(seq, first, parts, names, block.n, last)
-                await asyncio.sleep(max(0.0, t0 + (first + block.n) / (rate * speed) - loop.time()))
-                await websocket.send_text(text)
-            seq, first = seq + 1, first + block.n
-        await websocket.send_text(json.dumps({"type": "end"}))
-        await websocket.close()
-
-    return app
-
+# ------------------------------------------------------------------------------ the floor
 
 def floor_app() -> Any:
     """No framework, no generation: a raw ASGI app sending a prebuilt binary frame of the
-    right size on the same schedule (one task per connection). What uvicorn, the kernel and
-    this client allow on this machine now: the floor every design sits on."""
+    stream's size on the stream's schedule (one task per connection); ``uvicorn --factory``."""
+    sys.path.insert(0, str(ROOT))
     from service.ws.frames import HEADER, MAGIC
 
     async def app(scope: Any, receive: Any, send: Any) -> None:
@@ -141,9 +86,9 @@ def floor_app() -> Any:
         await send({"type": "websocket.accept"})
         doc = json.loads((await receive())["text"])
         f = doc["options"]["samples_per_frame"]
-        rate = 1000.0 if "sensor" in doc["scenario"] else 8000.0  # the bench's 1 kHz and 8 kHz scenarios
+        rate = 1000.0  # the bench's scenario
         n_samples = int(doc["scenario"]["duration_s"] * rate)
-        body = bytes(f * 7 * 8)
+        body = bytes(f * 7 * 8)  # 7 float64 columns, as the service's si fields
         await send({"type": "websocket.send", "text": json.dumps(
             {"type": "start", "output_rate_hz": rate, "n_samples": n_samples})})
         loop = asyncio.get_running_loop()
@@ -171,118 +116,244 @@ def machine_jitter(seconds: float = 5.0) -> str:
             f"max {o.max():.0f} ms; {(o > 50).sum()} stalls > 50 ms in {seconds:g} s")
 
 
-def serve(impl: str, port: int) -> None:
-    import uvicorn
+# ----------------------------------------------------------------------------- the servers
 
-    from service.app import create_app
-    from service.settings import Settings
-    from service.ws.server import uvicorn_ws_options
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
-    settings = Settings(max_streams=5000, max_streams_per_client=5000, max_stream_duration_s=3600.0,
-                        log_level="warning")
-    app = create_app(settings) if impl == "engine" else baseline_app() if impl == "baseline" else floor_app()
-    if os.environ.get("BENCH_GC_FREEZE"):  # try: everything built so far out of the collector's way
-        import gc
 
-        gc.freeze()
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", **uvicorn_ws_options(settings))
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (uvicorn's supervisor and its workers)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children.get(p, [])
+    return out
 
 
 class Server:
-    def __init__(self, impl: str) -> None:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            self.port = int(s.getsockname()[1])
-        self.proc = subprocess.Popen([sys.executable, __file__, "--serve", impl, "--port", str(self.port)])
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
+    """``imutwin serve`` (impl ``engine``) or the floor app under plain uvicorn, ``workers`` processes."""
+
+    def __init__(self, impl: str, workers: int, max_streams: int) -> None:
+        self.port = _free_port()
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "IMUTWIN_LOG_LEVEL": "warning",
+               "IMUTWIN_MAX_STREAMS": str(max_streams), "IMUTWIN_MAX_STREAMS_PER_CLIENT": str(max_streams),
+               "IMUTWIN_MAX_CONNECTIONS": str(max_streams + 100), "IMUTWIN_MAX_STREAM_DURATION_S": "3600"}
+        w = ["--workers", str(workers)] if workers != 1 else []  # 1: also before `serve --workers` exists
+        if impl == "engine":
+            cmd = [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port), *w]
+        else:
+            cmd = [sys.executable, "-m", "uvicorn", "bench_streams:floor_app", "--factory",
+                   "--app-dir", str(ROOT / "bench"), "--port", str(self.port), "--log-level", "warning",
+                   "--ws", "websockets-sansio", "--ws-per-message-deflate", "false", *w]
+        self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT)
+        deadline = time.monotonic() + STARTUP_S
+        path = "/readyz" if impl == "engine" else None
+        while not self._up(path):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{impl} server did not start")
+            time.sleep(0.2)
+        time.sleep(1.0 if workers > 1 else 0.2)  # every worker up (readyz answers from the first)
+
+    def _up(self, path: str | None) -> bool:
+        try:
+            with socket.create_connection(("127.0.0.1", self.port), timeout=1.0) as s:
+                if path is None:
+                    return True
+                s.sendall(f"GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n".encode())
+                return s.recv(64).startswith(b"HTTP/1.1 200")
+        except OSError:
+            return False
+
+    def rss_bytes(self) -> int:
+        total = 0
+        for p in _tree(self.proc.pid):
             try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
-                    return
+                with open(f"/proc/{p}/statm") as f:
+                    total += int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
             except OSError:
-                time.sleep(0.1)
-        raise RuntimeError("server did not start")
+                pass
+        return total
 
     def cpu_s(self) -> float:
-        with open(f"/proc/{self.proc.pid}/stat") as f:
-            parts = f.read().rsplit(")", 1)[1].split()
-        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
-
-    def metrics(self) -> str:
-        import httpx
-
-        try:
-            return httpx.get(f"http://127.0.0.1:{self.port}/metrics", timeout=10).text
-        except Exception:
-            return ""
+        total = 0.0
+        for p in _tree(self.proc.pid):
+            try:
+                with open(f"/proc/{p}/stat") as f:
+                    parts = f.read().rsplit(")", 1)[1].split()
+                total += (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+            except OSError:
+                pass
+        return total
 
     def close(self) -> None:
         self.proc.terminate()
-        self.proc.wait(timeout=20)
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
 
 
-# ---------------------------------------------------------------------------- the client
+# ----------------------------------------------------------------------------- the clients
 
 @dataclass
 class ClientResult:
-    t_start: float = math.nan
+    t_sent: float = math.nan  # the start message sent
+    t_start: float = math.nan  # the start message's answer arrived
     t_end: float = math.nan
     expected: int = 0
     received: int = 0
     gaps: int = 0
-    arrivals: list[float] = field(default_factory=list)
-    lateness: list[float] = field(default_factory=list)
-    server_p99: float | None = None  # the end message's lateness_s.p99 (the engine's own view)
+    arrivals: Any = None  # (frames,) monotonic arrival times
+    lateness: Any = None  # (frames,) seconds
     error: str | None = None
 
 
-async def one_client(url: str, scenario: dict[str, Any], options: dict[str, Any], deflate: bool,
-                     res: ClientResult) -> None:
+async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], res: ClientResult,
+                      connected: asyncio.Event, count: list[int], n: int) -> None:
     from websockets.asyncio.client import connect
 
+    arrivals: list[float] = []
+    late: list[float] = []
+    counted = False
+
+    def arrived() -> None:  # connected, or failed to: the process reports once all have
+        nonlocal counted
+        if not counted:
+            counted = True
+            count[0] += 1
+            if count[0] >= n:
+                connected.set()
+
     try:
-        async with connect(url, compression="deflate" if deflate else None, max_size=2**24,
-                           ping_interval=None, open_timeout=60, close_timeout=5, max_queue=64) as ws:
-            await ws.send(json.dumps({"type": "start", "scenario": scenario, "options": options}))
+        async with connect(url, compression=None, max_size=2**24, ping_interval=None, open_timeout=60,
+                           close_timeout=5, max_queue=64) as ws:
+            arrived()
+            t_go = await go
+            await asyncio.sleep(max(0.0, t_go - time.monotonic()))
+            res.t_sent = time.monotonic()
+            await ws.send(json.dumps(doc))
             st = json.loads(await ws.recv())
-            t0 = time.monotonic()
-            res.t_start = t0
+            if st.get("type") != "start":
+                raise RuntimeError(f"no start message: {st}")
+            t0 = res.t_start = time.monotonic()
             res.expected = st["n_samples"]
-            per_s = st["output_rate_hz"] * options.get("speed", 1.0)
+            per_s = st["output_rate_hz"]
             hdr = struct.Struct("<IIQ")
             while True:
                 m = await ws.recv(decode=False)
                 now = time.monotonic()
                 if m[:4] == b"IMUF":  # binary frame: header only
-                    _, n, first = hdr.unpack_from(m, 8)
-                elif m.startswith(b'{"type":"data"'):  # JSON frame: the members before the columns
-                    head = json.loads(m[:m.index(b',"last"')] + b"}")
-                    first, n = head["first_sample"], head["n"]
-                else:
-                    d = json.loads(m)
-                    if d["type"] == "gap":
-                        res.gaps += 1
-                        continue
-                    if d["type"] == "end":
-                        res.server_p99 = (d.get("lateness_s") or {}).get("p99")
-                        break
+                    _, k, first = hdr.unpack_from(m, 8)
+                    res.received += k
+                    arrivals.append(now)
+                    late.append(now - t0 - (first + k) / per_s)
                     continue
-                res.received += n
-                res.arrivals.append(now)
-                res.lateness.append(now - t0 - (first + n) / per_s)
-            res.t_end = time.monotonic()
-    except Exception as exc:  # a broken run is a figure too
+                d = json.loads(m)
+                if d["type"] == "gap":
+                    res.gaps += 1
+                elif d["type"] == "end":
+                    break
+    except Exception as exc:  # a broken stream is a figure too
         res.error = f"{type(exc).__name__}: {exc}"
-        res.t_end = time.monotonic()
+        arrived()
     finally:
-        if math.isnan(res.t_end):  # cancelled at the end of the run
-            res.t_end = time.monotonic()
+        res.t_end = time.monotonic()
+        res.arrivals = np.asarray(arrivals)
+        res.lateness = np.asarray(late, dtype=np.float32)
+
+
+def client_process(url: str, docs: list[dict[str, Any]], conn: Any, timeout_s: float) -> None:
+    """One client process: connect every stream, report, wait for the go time, run, send results."""
+    async def main() -> list[ClientResult]:
+        loop = asyncio.get_running_loop()
+        go: asyncio.Future[float] = loop.create_future()
+        connected = asyncio.Event()
+        count = [0]
+        results = [ClientResult() for _ in docs]
+        tasks = []
+        for i, (doc, r) in enumerate(zip(docs, results, strict=True)):
+            tasks.append(asyncio.create_task(_one_client(url, doc, go, r, connected, count, len(docs))))
+            if i % 50 == 49:
+                await asyncio.sleep(0.05)  # connect in a quick ramp, not one SYN burst
+        await connected.wait()
+        conn.send("connected")
+        go.set_result(await loop.run_in_executor(None, conn.recv))
+        try:
+            await asyncio.wait_for(asyncio.gather(*tasks), timeout_s)
+        except TimeoutError:  # what arrived by then counts
+            pass
+        return results
+
+    conn.send(asyncio.run(main()))
+
+
+def run_clients(url: str, docs: list[dict[str, Any]], procs: int, timeout_s: float) -> list[ClientResult]:
+    """Every doc as one stream, spread over ``procs`` processes, all sending ``start`` at once."""
+    ctx = mp.get_context("spawn")
+    pipes, workers = [], []
+    for k in range(procs):
+        a, b = ctx.Pipe()
+        p = ctx.Process(target=client_process, args=(url, docs[k::procs], b, timeout_s + 30), daemon=True)
+        p.start()
+        pipes.append(a)
+        workers.append(p)
+    for a in pipes:
+        if a.recv() != "connected":  # pragma: no cover
+            raise RuntimeError("a client process failed")
+    t_go = time.monotonic() + 0.2
+    for a in pipes:
+        a.send(t_go)
+    out: list[ClientResult] = []
+    for a in pipes:
+        out += a.recv()
+    for p in workers:
+        p.join(timeout=30)
+    return out
+
+
+def _doc(i: int, duration_s: float) -> dict[str, Any]:
+    return {"type": "start", "scenario": {**SCENARIO_1K, "seed": i, "duration_s": duration_s},
+            "options": {"format": "binary", "samples_per_frame": FRAME_SAMPLES}}
+
+
+# ---------------------------------------------------------------------------------- phases
+
+def _q(x: Any, q: float) -> float:
+    return float(np.percentile(x, q)) if len(x) else math.nan
+
+
+def starts_ms(results: list[ClientResult]) -> str:
+    ok = [r for r in results if not math.isnan(r.t_start)]
+    t = np.array([r.t_start - r.t_sent for r in ok]) * 1e3
+    fail = f", {len(results) - len(ok)} got no start" if len(ok) < len(results) else ""
+    return f"p50 {_q(t, 50):7.1f} ms  p99 {_q(t, 99):7.1f} ms  max {_q(t, 100):7.1f} ms{fail}"
+
+
+def idle_starts(url: str, n: int) -> list[ClientResult]:
+    """``n`` one-second streams, one after another: time to start on an idle server."""
+    out = []
+    for i in range(n):
+        out += run_clients(url, [_doc(10_000 + i, 1.0)], 1, 30.0)
+    return out
 
 
 @dataclass
-class RunResult:
+class Steady:
     label: str
-    clients: int
     p50_ms: float
     p99_ms: float
     max_ms: float
@@ -290,154 +361,116 @@ class RunResult:
     errors: int
     frames: int
     window_s: float
-    server_cpu: float
-    client_cpu: float
-    ramp_s: float
-    server_p99_bucket: str = ""
-    server_p99_ms: float | None = None  # median over streams of each stream's own p99 (engine)
+    cpu: float
+    rss_per_stream: float | None
+    starts: str
+    notes: list[str] = field(default_factory=list)
+    slices: list[str] = field(default_factory=list)  # p99 (ms) per tenth of the all-open window
 
 
-def _hist(text: str) -> dict[float, int]:
-    out: dict[float, int] = {}
-    for line in text.splitlines():
-        if line.startswith('imutwin_stream_lateness_seconds_bucket{le="'):
-            le = line.split('"')[1]
-            out[math.inf if le == "+Inf" else float(le)] = int(line.split()[-1])
-    return out
-
-
-def run(impl: str, label: str, clients: int, scenario: dict[str, Any], options: dict[str, Any],
-        deflate: bool = False) -> RunResult:
-    srv = Server(impl)
+def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int) -> Steady:
+    srv = Server(impl, workers, clients + 10)
+    samples: list[tuple[float, int]] = []
+    stop = threading.Event()
     try:
-        before = _hist(srv.metrics()) if impl == "engine" else {}
-        url = f"ws://127.0.0.1:{srv.port}/v1/streams" + ("?deflate=1" if deflate else "")
-        results = [ClientResult() for _ in range(clients)]
-        cpu0, t_cpu0 = srv.cpu_s(), time.process_time()
-        t_wall0 = time.monotonic()
+        url = f"ws://127.0.0.1:{srv.port}/v1/streams"
+        rss0 = srv.rss_bytes()
 
-        async def main() -> None:
-            tasks = []
-            for i, r in enumerate(results):
-                doc = {**scenario, "seed": i}
-                tasks.append(asyncio.create_task(one_client(url, doc, options, deflate, r)))
-                if i % 50 == 49:
-                    await asyncio.sleep(0.05)  # connect in a quick ramp, not one SYN burst
-            await asyncio.wait_for(asyncio.gather(*tasks), RUN_SLACK_S + scenario["duration_s"])
+        def sample_rss() -> None:
+            while not stop.wait(1.0):
+                samples.append((time.monotonic(), srv.rss_bytes()))
 
-        try:
-            asyncio.run(main())
-        except TimeoutError:  # a design that cannot keep up: what arrived by then counts
-            pass
-        wall = time.monotonic() - t_wall0
-        server_cpu = (srv.cpu_s() - cpu0) / wall
-        client_cpu = (time.process_time() - t_cpu0) / wall
-        after = _hist(srv.metrics()) if impl == "engine" else {}
+        sampler = threading.Thread(target=sample_rss, daemon=True)
+        sampler.start()
+        cpu0, t0 = srv.cpu_s(), time.monotonic()
+        results = run_clients(url, [_doc(i, duration_s) for i in range(clients)], procs,
+                              duration_s + RUN_SLACK_S)
+        cpu = (srv.cpu_s() - cpu0) / (time.monotonic() - t0)
     finally:
+        stop.set()
         srv.close()
     ok = [r for r in results if r.error is None and not math.isnan(r.t_start)]
     t_all = max((r.t_start for r in ok), default=math.nan)
     t_first_end = min((r.t_end for r in ok), default=math.nan)
-    late = []
-    for r in ok:
-        arr = np.asarray(r.arrivals)
-        late.append(np.asarray(r.lateness)[(arr >= t_all) & (arr <= t_first_end)])
-    lat = np.concatenate(late) if late else np.array([])
-    if not lat.size:  # no common window (a broken run): every frame
-        lat = np.concatenate([np.asarray(r.lateness) for r in ok]) if ok else np.array([math.nan])
-    lost = sum(r.expected - r.received for r in ok)
-    bucket = ""
-    if after:
-        diff = {k: after[k] - before.get(k, 0) for k in after}
-        total = diff.get(math.inf, 0)
-        if total:
-            le = next(k for k in sorted(diff) if diff[k] >= 0.99 * total)
-            bucket = f"<= {le * 1e3:g} ms" if math.isfinite(le) else "> 2.5 s"
-    own = [r.server_p99 for r in ok if r.server_p99 is not None]
-    server_p99_ms = float(np.median(own)) * 1e3 if own else None
-    return RunResult(server_p99_ms=server_p99_ms, label=label, clients=clients,
-                     p50_ms=float(np.percentile(lat, 50)) * 1e3, p99_ms=float(np.percentile(lat, 99)) * 1e3,
-                     max_ms=float(np.max(lat)) * 1e3,
-                     lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
-                     window_s=max(0.0, t_first_end - t_all) if ok else 0.0, server_cpu=server_cpu,
-                     client_cpu=client_cpu, ramp_s=t_all - t_wall0 if ok else math.nan,
-                     server_p99_bucket=bucket)
+    lat = np.concatenate([r.lateness[(r.arrivals >= t_all) & (r.arrivals <= t_first_end)] for r in ok]
+                         or [np.array([math.nan])])
+    arr = np.concatenate([r.arrivals for r in ok] or [np.array([])])
+    late_all = np.concatenate([r.lateness for r in ok] or [np.array([], dtype=np.float32)])
+    slices = []  # p99 per tenth of the run from the last start: a transient or the steady state?
+    span = max(1e-9, t_first_end - t_all)
+    for k in range(10):
+        sel = (arr >= t_all + k * span / 10) & (arr < t_all + (k + 1) * span / 10)
+        slices.append(f"{_q(late_all[sel], 99) * 1e3:.0f}")
+    in_window = [b for t, b in samples if t_all <= t <= t_first_end]
+    per = (float(np.median(in_window)) - rss0) / clients if in_window else None
+    lost = sum(r.expected - r.received for r in ok) + sum(
+        int(duration_s * 1000) for r in results if r not in ok)
+    errors = sorted({r.error for r in results if r.error})[:3]
+    return Steady(label=impl, p50_ms=_q(lat, 50) * 1e3, p99_ms=_q(lat, 99) * 1e3, max_ms=_q(lat, 100) * 1e3,
+                  lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
+                  window_s=max(0.0, t_first_end - t_all), cpu=cpu, rss_per_stream=per,
+                  starts=starts_ms(results), notes=[str(e) for e in errors], slices=slices)
 
 
-def show(r: RunResult, target: str = "") -> None:
-    bucket = f", server-side p99 bucket {r.server_p99_bucket}" if r.server_p99_bucket else ""
-    if r.server_p99_ms is not None:
-        bucket += f", streams' own p99 (median) {r.server_p99_ms:.1f} ms"
-    err = f", {r.errors} clients failed" if r.errors else ""
-    tail = f"  target: {target}" if target else ""
-    print(f"  {r.label:<34} {r.clients:>5} clients: p50 {r.p50_ms:7.1f} ms  p99 {r.p99_ms:8.1f} ms  "
-          f"max {r.max_ms:8.1f} ms  lost {r.lost:>7} samples{err}  [{r.frames} frames in a "
-          f"{r.window_s:.1f} s all-open window after a {r.ramp_s:.1f} s ramp; CPU server "
-          f"{100 * r.server_cpu:.0f} % client {100 * r.client_cpu:.0f} %{bucket}]{tail}", flush=True)
-
-
-def verdict(r: RunResult, p99_ms: float) -> str:
-    ok = r.p99_ms <= p99_ms and r.lost == 0 and r.errors == 0
-    return f"{'MET' if ok else 'NOT MET'} (p99 {r.p99_ms:.1f} ms vs {p99_ms:g} ms, lost {r.lost})"
+def show(s: Steady) -> None:
+    mem = f"{s.rss_per_stream / 1e3:.0f} kB/stream" if s.rss_per_stream is not None else "n/a"
+    err = f", {s.errors} clients failed ({'; '.join(s.notes)})" if s.errors else ""
+    print(f"  {s.label:<7} lateness p50 {s.p50_ms:7.1f} ms  p99 {s.p99_ms:7.1f} ms  max {s.max_ms:7.1f} ms  "
+          f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s all-open window; "
+          f"server CPU {100 * s.cpu:.0f} %; memory {mem}; time to start {s.starts}]", flush=True)
+    print(f"          p99 per tenth of the window (ms): {' '.join(s.slices)}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--serve", choices=["engine", "baseline", "floor"], help=argparse.SUPPRESS)
-    ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--quick", action="store_true", help="200 clients, 15 s streams")
-    ap.add_argument("--grid", action="store_true", help="also the issue's baseline points")
-    ap.add_argument("--clients", type=int, default=None, help="clients for the main figure (default 500)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="server worker processes (imutwin serve --workers)")
+    ap.add_argument("--clients", type=int, default=1000, help="concurrent streams in the steady state")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds per steady-state stream")
+    ap.add_argument("--crowd", type=int, default=200, help="clients starting together (time to start)")
+    ap.add_argument("--idle-starts", type=int, default=5, help="streams started one by one on an idle server")
+    ap.add_argument("--client-procs", type=int, default=None,
+                    help="client processes (default: one per 250 streams, at least 1)")
+    ap.add_argument("--no-floor", action="store_true", help="skip the floor run")
+    ap.add_argument("--quick", action="store_true", help="200 clients, 20 s streams, a crowd of 100")
     args = ap.parse_args(argv)
-    if args.serve:
-        serve(args.serve, args.port)
-        return 0
-    n = args.clients or (200 if args.quick else 500)
-    dur = 15.0 if args.quick else 30.0
-    s1k = {**SCENARIO_1K, "duration_s": dur}
-    print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; 1 kHz scenario: "
-          f"DLPF_CFG 3, SMPLRT_DIV 0, {dur:g} s per stream, fields si (7 columns)")
-    print(f"this machine now: {machine_jitter()}")
-    figures: list[tuple[str, float, RunResult, RunResult, RunResult]] = []
-    for fmt in ("binary", "json"):
-        opts = {"format": fmt, "samples_per_frame": 50}
-        print(f"{n} x 1 kHz, 50-sample (50 ms) {fmt} frames:")
-        floor = run("floor", "floor (prebuilt frames, raw ASGI)", n, s1k, opts) if fmt == "binary" else None
-        if floor is not None:
-            show(floor)
-        base = run("baseline", f"per-connection baseline, {fmt}", n, s1k, opts)
-        show(base)
-        eng = run("engine", f"engine, {fmt}", n, s1k, opts)
-        show(eng, f"p99 <= 50 ms, no loss -> {verdict(eng, 50)}")
-        figures.append((f"{n} x 1 kHz, 50 ms {fmt} frames", 50.0, eng, base, floor or figures[-1][4]))
-    for spf in (8, 80):
-        opts = {"format": "binary", "samples_per_frame": spf}
-        print(f"1 x 8 kHz, {spf}-sample ({spf / 8:g} ms) binary frames:")
-        floor = run("floor", "floor", 1, SCENARIO_8K, opts)
-        show(floor)
-        base = run("baseline", "per-connection baseline", 1, SCENARIO_8K, opts)
-        show(base)
-        eng = run("engine", "engine", 1, SCENARIO_8K, opts)
-        show(eng, f"p99 <= 10 ms -> {verdict(eng, 10)}")
-        figures.append((f"1 x 8 kHz, {spf / 8:g} ms frames", 10.0, eng, base, floor))
-    m = 50 if args.quick else 100
-    print(f"permessage-deflate, {m} x 1 kHz, 50 ms JSON frames (the issue: p99 5.5 s at 100 clients):")
-    opts = {"format": "json", "samples_per_frame": 50}
-    show(run("engine", "engine, deflate off (the default)", m, s1k, opts))
-    show(run("engine", "engine, ?deflate=1", m, s1k, opts, deflate=True))
-    if args.grid:
-        print("the issue's per-connection points (10- and 50-sample binary frames, 1 kHz):")
-        for clients, spf in ((100, 10), (300, 10), (300, 50), (1000, 50)):
-            opts = {"format": "binary", "samples_per_frame": spf}
-            show(run("baseline", f"baseline {spf}-sample", clients, s1k, opts))
-            show(run("engine", f"engine {spf}-sample", clients, s1k, opts))
-    print("summary (client-side p99 lateness; the baseline and the floor measured in the same run):")
-    for what, target, eng, base, floor in figures:
-        ok = eng.p99_ms <= target and eng.lost == 0 and not eng.errors
-        own = f" (streams' own p99 {eng.server_p99_ms:.1f})" if eng.server_p99_ms is not None else ""
-        print(f"  {what:<30} engine {eng.p99_ms:7.1f} ms{own}, lost {eng.lost} | baseline "
-              f"{base.p99_ms:7.1f} ms, lost {base.lost} | floor {floor.p99_ms:7.1f} ms | "
-              f"target <= {target:g} ms, no loss: {'MET' if ok else 'NOT MET'}")
+    if args.quick:
+        args.clients, args.duration, args.crowd = 200, 20.0, 100
+    procs = args.client_procs or max(1, math.ceil(args.clients / 250))
+    print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
+          f"{args.workers} worker(s), {procs} client processes; 1 kHz chip scenario (DLPF_CFG 3, "
+          f"SMPLRT_DIV 0), {FRAME_SAMPLES}-sample binary frames, 7 columns")
+    print(f"this machine now: {machine_jitter()}", flush=True)
+
+    srv = Server("engine", args.workers, args.crowd + 10)
+    try:
+        url = f"ws://127.0.0.1:{srv.port}/v1/streams"
+        print(f"time to start, idle server, {args.idle_starts} one by one: "
+              f"{starts_ms(idle_starts(url, args.idle_starts))}  (target <= 100 ms)", flush=True)
+        crowd_procs = max(1, math.ceil(args.crowd / 250))
+        crowd = run_clients(url, [_doc(i, 3.0) for i in range(args.crowd)], crowd_procs, 3.0 + RUN_SLACK_S)
+        lost = sum(r.expected - r.received for r in crowd if r.error is None)
+        bad = sum(r.error is not None for r in crowd)
+        print(f"time to start, {args.crowd} clients together: {starts_ms(crowd)}  (target p99 <= 1 s); "
+              f"their 3 s streams lost {lost} samples, {bad} failed", flush=True)
+    finally:
+        srv.close()
+
+    print(f"steady state: {args.clients} x {args.duration:g} s streams at 1 kHz, started together "
+          f"({math.ceil(args.duration * 1000 / 2048)} generation blocks each):", flush=True)
+    eng = steady("engine", args.workers, args.clients, args.duration, procs)
+    show(eng)
+    if not args.no_floor:
+        flo = steady("floor", args.workers, args.clients, args.duration, procs)
+        show(flo)
+        ratio = eng.p99_ms / flo.p99_ms if flo.p99_ms > 0 else math.inf
+        ok = ratio <= 2.0 and eng.lost == 0 and not eng.errors
+        print(f"summary: engine p99 {eng.p99_ms:.1f} ms = {ratio:.2f}x the floor's {flo.p99_ms:.1f} ms, "
+              f"lost {eng.lost}; target <= 2x, zero lost: "
+              f"{'MET' if ok else 'NOT MET'}")
+    mem_ok = eng.rss_per_stream is not None and eng.rss_per_stream <= 300e3
+    print(f"memory per stream: {(eng.rss_per_stream or math.nan) / 1e3:.0f} kB (target <= 300 kB: "
+          f"{'MET' if mem_ok else 'NOT MET'})")
     print(f"this machine at the end: {machine_jitter()}; load average {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -355,6 +355,7 @@ class Simulation:
         self.n_samples = config.n_samples
         self.output_rate_hz = config.output_rate_hz
         self._block_index = 0
+        self.samples_computed = 0  # output samples computed so far (a short last block: its length)
         self._motion_state = config.motion.initial_state()
         self._gyro_state = self._gyro_noise.initial_state(self.seed)
         self._accel_state = self._accel_noise.initial_state(self.seed)
@@ -454,6 +455,7 @@ class Simulation:
         d = self._decim
         nb = self.block_length(j)  # output samples computed (the block's beginning when short)
         bf = nb * d
+        self.samples_computed += nb
         key = self._key_base + j
         fine_idx = j * self._fine_block + np.arange(bf)
         t_fine = self._t0_s + fine_idx / self._fs_fine_true

@@ -190,3 +190,4 @@ def test_a_short_run_computes_about_its_own_length():
     assert sim.block_samples == 2048 and sim.block_length(0) == 1024
     b = sim.read_block()
     assert b is not None and b.n == 1000 and sim.read_block() is None
+    assert sim.samples_computed == 1024

@@ -44,8 +44,9 @@ import asyncio
 import bisect
 import logging
 import math
+import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -54,9 +55,11 @@ import anyio
 import anyio.to_thread
 import orjson
 
+from service.batch import convert
 from service.convert import ConvertedScenario, block_error
 from service.metrics import Metrics
 from service.problems import ProblemError, scenario_problem
+from service.schemas.scenario import Scenario
 from service.ws.common import POLICY, CloseRequest
 from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
 from service.ws.messages import StreamOptions, nest_problem
@@ -64,7 +67,7 @@ from sim_core.simulation import Simulation
 
 log = logging.getLogger("imutwin.streams")
 
-MIN_LEAD_S = 2.0
+MIN_LEAD_S = 1.0  # beside the 1 s queue: a 1 kHz stream holds 0-2 s of rows (ADR 0001, "Revised")
 MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
@@ -167,6 +170,44 @@ class FrameSource:
                 payload = encode_json(seq, first, parts, self.names, n, last)
             out.append((seq, first, n, payload))
         return out
+
+
+class ScenarioCache:
+    """The conversions of the last ``size`` stream scenarios, by document without the seed.
+
+    A crowd of clients starting the same scenario with their own seeds (a test farm, a
+    dashboard's viewers) converts it once: conversion is about a fifth of a stream's
+    admission (~0.5 of ~2.5 ms measured) and its result, frozen dataclasses the core never
+    mutates, is shared by their simulations (docs/adr/0001-blocks-and-randomness.md,
+    "Revised"). The seed is the only part of a scenario its conversion does not depend on
+    (``unit_seed`` is part of the key). Documents longer than ``max_key_chars`` as JSON (a
+    long recorded trajectory) are converted every time, so the keys stay small. Used from
+    the admission threads (a lock around the dictionary).
+    """
+
+    def __init__(self, size: int = 32, max_key_chars: int = 65536) -> None:
+        self.size, self.max_key_chars = size, max_key_chars
+        self._items: OrderedDict[str, ConvertedScenario] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+
+    def convert(self, scenario: Scenario) -> ConvertedScenario:
+        """``service.batch.convert(scenario)``, from the cache when the rest of it was seen."""
+        key = scenario.model_dump_json(exclude={"seed"})
+        if len(key) > self.max_key_chars:
+            return convert(scenario)
+        with self._lock:
+            conv = self._items.get(key)
+            if conv is not None:
+                self._items.move_to_end(key)
+                self.hits += 1
+        if conv is None:
+            conv = convert(scenario)  # outside the lock: the other admission thread goes on
+            with self._lock:
+                self._items[key] = conv
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+        return conv._replace(seed=scenario.seed)
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -532,6 +573,7 @@ class StreamEngine:
 
     def __init__(self, metrics: Metrics) -> None:
         self.metrics = metrics
+        self.scenarios = ScenarioCache()  # conversions shared by a crowd's start messages
         self._streams: set[Stream] = set()
         self._pump: asyncio.Task[None] | None = None
         self._wake: asyncio.Event | None = None

@@ -22,7 +22,6 @@ import anyio
 import orjson
 from starlette.websockets import WebSocket
 
-from service.batch import convert
 from service.convert import start_simulation
 from service.metrics import Metrics
 from service.problems import FieldError, ProblemError, ScenarioError, escape_pointer_token, scenario_problem
@@ -44,7 +43,7 @@ from service.ws.common import (
     run_session,
     watchdog,
 )
-from service.ws.engine import FrameSource, Stream, StreamEngine, StreamPlan
+from service.ws.engine import FrameSource, ScenarioCache, Stream, StreamEngine, StreamPlan
 from service.ws.frames import Frame, binary_layout, wire_columns
 from service.ws.messages import (
     DEFAULT_QUEUE_SPAN_S,
@@ -78,7 +77,8 @@ def frame_bytes_estimate(columns: Any, fmt: str, n: int) -> int:
 
 
 def prepare(
-    scenario: Scenario, options: StreamOptions, settings: Settings, metrics: Metrics
+    scenario: Scenario, options: StreamOptions, settings: Settings, metrics: Metrics,
+    scenarios: ScenarioCache,
 ) -> tuple[StreamPlan, FrameSource, list[Frame]]:
     """Validate against the limits, convert the scenario, set up its simulation and make its
     first block and first queue of frames (an admission thread of the engine runs this; the
@@ -89,7 +89,7 @@ def prepare(
             422, "invalid-scenario", f"/scenario/duration_s: {detail}",
             [FieldError(detail=detail, pointer="/scenario/duration_s", code="too_long")]))
     try:
-        conv = convert(scenario)
+        conv = scenarios.convert(scenario)
     except ProblemError as exc:
         raise CloseRequest.from_problem(nest_problem(exc, "/scenario")) from None
     rate = float(conv.config.output_rate_hz)
@@ -189,7 +189,8 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
                  farewell: ShutdownMessage) -> None:
     first = await first_message(websocket, settings.max_message_bytes, "start message")
     scenario, options = parse_start(parse_object(first, "the start message"))
-    plan, source, first_frames = await engine.admit(partial(prepare, scenario, options, settings, metrics))
+    plan, source, first_frames = await engine.admit(partial(prepare, scenario, options, settings, metrics,
+                                                                  engine.scenarios))
     send = Sender(websocket)
     stream = Stream(plan, source, send, metrics, engine.request)
     outcome: dict[str, Any] = {}
