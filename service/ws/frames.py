@@ -28,6 +28,7 @@ counts as integers.
 from __future__ import annotations
 
 import struct
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -110,11 +111,17 @@ def binary_layout(columns: Sequence[WireColumn]) -> dict[str, Any]:
 Frame = tuple[int, int, int, bytes | str]
 
 
+CHUNK_ROWS = 256  # rows per buffered piece: consumed pieces are freed while the rest waits
+
+
 class ColumnBuffer:
-    """Rows of the wire columns not yet framed: one C-ordered ``(k, rows)`` matrix per dtype.
+    """Rows of the wire columns not yet framed: pieces of ``CHUNK_ROWS`` rows, one C-ordered
+    ``(k, rows)`` matrix per dtype each.
 
     Filled a generation block at a time (:meth:`append`), drained a frame at a time
-    (:meth:`take`). Holds at most one block plus the tail of the previous one.
+    (:meth:`take`). Holds at most what is not yet framed, rounded up to a piece: a piece is
+    freed as soon as its last row is framed, so a stream holds its unread rows, not a whole
+    block (docs/adr/0001-blocks-and-randomness.md, "Revised").
     """
 
     def __init__(self, columns: Sequence[WireColumn]) -> None:
@@ -123,37 +130,60 @@ class ColumnBuffer:
         for c in self.columns:
             groups.setdefault(c.dtype, []).append(c)
         self._groups = list(groups.items())
-        self._mats: list[NDArray[Any]] = [np.empty((len(cs), 0), dtype=d) for d, cs in self._groups]
-        self._pos = 0
+        self._pieces: deque[list[NDArray[Any]]] = deque()  # each: one (k, r) matrix per group
+        self._pos = 0  # rows of the first piece already taken
+        self._rows = 0
         self.first_index = 0  # stream index of the first row not yet taken
 
     @property
     def rows(self) -> int:
-        return int(self._mats[0].shape[1]) - self._pos if self._mats else 0
+        return self._rows
 
     def append(self, block: SampleBlock) -> None:
-        new = []
-        for (dt, cs), old in zip(self._groups, self._mats, strict=True):
-            m = np.empty((len(cs), block.n), dtype=dt)
-            for j, c in enumerate(cs):
-                m[j] = c.source.get(block)
-            tail = old[:, self._pos:]
-            new.append(np.concatenate([tail, m], axis=1) if tail.shape[1] else m)
-        self._mats = new
-        self._pos = 0
+        sources = [[c.source.get(block) for c in cs] for _, cs in self._groups]
+        for a in range(0, block.n, CHUNK_ROWS):
+            b = min(block.n, a + CHUNK_ROWS)
+            piece = []
+            for (dt, cs), cols in zip(self._groups, sources, strict=True):
+                m = np.empty((len(cs), b - a), dtype=dt)
+                for j, col in enumerate(cols):
+                    m[j] = col[a:b]
+                piece.append(m)
+            self._pieces.append(piece)
+        self._rows += block.n
+
+    def _advance(self, n: int, keep: bool) -> list[list[NDArray[Any]]]:
+        """Consume ``n`` rows (at most what is buffered); the views taken if ``keep``."""
+        out = []
+        while n > 0 and self._pieces:
+            head = self._pieces[0]
+            width = head[0].shape[1]
+            t = min(n, width - self._pos)
+            if keep:
+                out.append([m[:, self._pos:self._pos + t] for m in head])
+            self._pos += t
+            self._rows -= t
+            self.first_index += t
+            n -= t
+            if self._pos == width:
+                self._pieces.popleft()
+                self._pos = 0
+        return out
 
     def take(self, n: int) -> list[NDArray[Any]]:
-        """The next ``n`` rows (fewer at the end) as ``(k, n)`` views, one per dtype group."""
-        a, b = self._pos, self._pos + min(n, self.rows)
-        self._pos = b
-        self.first_index += b - a
-        return [m[:, a:b] for m in self._mats]
+        """The next ``n`` rows (fewer at the end) as ``(k, n)`` arrays, one per dtype group
+        (views of one piece, or a copy joining two)."""
+        parts = self._advance(n, keep=True)
+        if not parts:
+            return [np.empty((len(cs), 0), dtype=dt) for dt, cs in self._groups]
+        if len(parts) == 1:
+            return parts[0]
+        return [np.concatenate([p[g] for p in parts], axis=1) for g in range(len(self._groups))]
 
     def skip(self, n: int) -> int:
         """Drop the next ``n`` rows (fewer at the end); returns how many went."""
-        k = min(n, self.rows)
-        self._pos += k
-        self.first_index += k
+        k = min(n, self._rows)
+        self._advance(k, keep=False)
         return k
 
     def names(self) -> list[list[str]]:
