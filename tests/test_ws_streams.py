@@ -250,8 +250,8 @@ def concat(frames: list[dict[str, Any]], name: str) -> np.ndarray:
 
 BATCH_SCENARIO: dict[str, Any] = {
     "version": 1, "duration_s": 10.0, "seed": 1234,
-    # DLPF_CFG 0, SMPLRT_DIV 7: 1 kHz out of 8 kHz, generation blocks of 4096 samples, so
-    # 10 s crosses two block boundaries inside frames of 777 samples
+    # DLPF_CFG 0, SMPLRT_DIV 7: 1 kHz out of 8 kHz, generation blocks of 512 samples, so
+    # 10 s crosses 19 block boundaries, most of them inside frames of 777 samples
     "sensor": {"preset": "mpu6050", "chip": {"dlpf_cfg": 0, "smplrt_div": 7, "fs_sel": 1}},
     "motion": {"attitude": {"type": "constant_rates", "heading_rate_dps": 30.0, "pitch_rate_dps": -12.0,
                             "roll_rate_dps": 7.0}},
@@ -515,13 +515,14 @@ def test_skip_target(seq, elapsed_s, expected):
     assert skip_target(seq, elapsed_s, 1000.0, 50, 100) == expected
 
 
-def _source(duration_s: float) -> Any:
+def _source(duration_s: float, **scenario: Any) -> Any:
     from service.batch import convert
     from service.convert import start_simulation
     from service.ws.engine import FrameSource
     from service.ws.frames import wire_columns
 
-    conv = convert(parse_scenario(json.dumps({"version": 1, "duration_s": duration_s, "seed": 3})))
+    doc = {"version": 1, "duration_s": duration_s, "seed": 3, **scenario}
+    conv = convert(parse_scenario(json.dumps(doc)))
     return FrameSource(start_simulation(conv), wire_columns(conv.output, "binary", "float64"), "binary", 50,
                        lambda n: None)
 
@@ -529,7 +530,7 @@ def _source(duration_s: float) -> Any:
 def test_produce_stops_at_its_deadline_and_resumes_where_it_stopped():
     """A long skip (a stream far behind) is done a block at a time past the deadline, over
     several calls, and ends in the same frames as one call without a deadline."""
-    whole = _source(12.0).produce(5, skip_until=1900)  # 96 000 samples at 8 kHz: 1920 frames, 3 blocks
+    whole = _source(12.0).produce(5, skip_until=1900)  # 96 000 samples at 8 kHz: 1920 frames, 47 blocks
     src = _source(12.0)
     calls, got = 0, []
     while len(got) < 5:
@@ -538,6 +539,31 @@ def test_produce_stops_at_its_deadline_and_resumes_where_it_stopped():
     assert calls > 2  # several blocks to generate: one per call past the deadline
     assert [f[0] for f in got] == [f[0] for f in whole] == [1900, 1901, 1902, 1903, 1904]
     assert [f[3] for f in got] == [f[3] for f in whole]  # the same bytes
+
+
+def test_a_one_second_stream_computes_about_one_second():
+    # DLPF_CFG 3: 1 kHz, 2 048-sample blocks; the run's only block is computed to 1 024
+    # samples (16 granules of 64), not a whole block (model 0.1.0: 32 768, 32 s of samples)
+    src = _source(1.0, sensor={"chip": {"dlpf_cfg": 3}})
+    frames = src.prime(4)
+    while not src.exhausted:
+        frames += src.produce(4, 0)
+    assert sum(f[2] for f in frames) == 1000 and src.sim.samples_computed == 1024
+
+
+def test_a_stream_holds_its_unread_rows_not_whole_blocks():
+    # after the first block (2 048 rows) and a first queue of 20 frames (1 000 rows), 1 048
+    # rows wait: the buffer holds them in 256-row pieces (5 pieces, 1 280 rows of 7 float64
+    # columns = 71.7 kB); holding the whole block, as before, was 2 048 rows = 114.7 kB
+    from service.ws.frames import CHUNK_ROWS
+
+    src = _source(60.0, sensor={"chip": {"dlpf_cfg": 3}})
+    src.prime(20)
+    b = src.buffer
+    assert b.rows == 1048
+    assert b.nbytes <= (b.rows + CHUNK_ROWS) * 7 * 8
+    src.produce(20, 0)  # 1 000 more rows framed: their pieces are freed
+    assert b.rows == 48 and b.nbytes <= (48 + CHUNK_ROWS) * 7 * 8
 
 
 # ------------------------------------------------------------------ refusals and limits

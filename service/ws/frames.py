@@ -139,6 +139,11 @@ class ColumnBuffer:
     def rows(self) -> int:
         return self._rows
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the pieces held (the unread rows, rounded up to whole pieces)."""
+        return sum(m.nbytes for piece in self._pieces for m in piece)
+
     def append(self, block: SampleBlock) -> None:
         sources = [[c.source.get(block) for c in cs] for _, cs in self._groups]
         for a in range(0, block.n, CHUNK_ROWS):
