@@ -71,6 +71,7 @@ MIN_LEAD_S = 1.0  # beside the 1 s queue: a 1 kHz stream holds 0-2 s of rows (AD
 MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
+GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -670,6 +671,18 @@ class StreamEngine:
         """One pump round, in the generation thread: every top-up, then next blocks ahead of
         need, in order of need, for about WORK_BUDGET_S."""
         out: list[Result] = []
+        # the GIL goes back to the event loop after every GIL_YIELD_S of work (no convoy), not
+        # after every stream: each hand-over can cost the pump up to the loop's switch interval
+        # (5 ms), and 500 streams' top-ups a second would spend seconds a second waiting
+        yielded = time.perf_counter()
+
+        def yield_gil() -> None:
+            nonlocal yielded
+            now = time.perf_counter()
+            if now - yielded >= GIL_YIELD_S:
+                time.sleep(0)
+                yielded = time.perf_counter()
+
         for s, kind, want in topups:
             if s.closed:  # the client left while the round was planned
                 continue
@@ -679,7 +692,7 @@ class StreamEngine:
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
                 out.append((s, kind, [], exc))
-            time.sleep(0)  # let the event loop take the GIL back after each stream (no convoy)
+            yield_gil()
         end = time.perf_counter() + WORK_BUDGET_S
         for i, (s, kind, _) in enumerate(blocks):
             if i and time.perf_counter() > end:
@@ -687,7 +700,7 @@ class StreamEngine:
                 break
             if s.closed:
                 continue
-            time.sleep(0)
+            yield_gil()
             try:
                 s.source.generate()
                 self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
