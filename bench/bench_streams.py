@@ -430,13 +430,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--crowd", type=int, default=200, help="clients starting together (time to start)")
     ap.add_argument("--idle-starts", type=int, default=5, help="streams started one by one on an idle server")
     ap.add_argument("--client-procs", type=int, default=None,
-                    help="client processes (default: one per 250 streams, at least 1)")
+                    help="client processes (default: one per 200 steady streams, one per 100 of the crowd)")
     ap.add_argument("--no-floor", action="store_true", help="skip the floor run")
     ap.add_argument("--quick", action="store_true", help="200 clients, 20 s streams, a crowd of 100")
     args = ap.parse_args(argv)
     if args.quick:
         args.clients, args.duration, args.crowd = 200, 20.0, 100
-    procs = args.client_procs or max(1, math.ceil(args.clients / 250))
+    procs = args.client_procs or max(1, math.ceil(args.clients / 200))
     print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"{args.workers} worker(s), {procs} client processes; 1 kHz chip scenario (DLPF_CFG 3, "
           f"SMPLRT_DIV 0), {FRAME_SAMPLES}-sample binary frames, 7 columns")
@@ -447,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         url = f"ws://127.0.0.1:{srv.port}/v1/streams"
         print(f"time to start, idle server, {args.idle_starts} one by one: "
               f"{starts_ms(idle_starts(url, args.idle_starts))}  (target <= 100 ms)", flush=True)
-        crowd_procs = max(1, math.ceil(args.crowd / 250))
+        crowd_procs = args.client_procs or max(1, math.ceil(args.crowd / 100))  # 100 starts each at once
         crowd = run_clients(url, [_doc(i, 3.0) for i in range(args.crowd)], crowd_procs, 3.0 + RUN_SLACK_S)
         lost = sum(r.expected - r.received for r in crowd if r.error is None)
         bad = sum(r.error is not None for r in crowd)
