@@ -72,6 +72,12 @@ MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
 GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
+# The interpreter's GIL switch interval while the app runs (Python's default: 5 ms). Every
+# socket send releases the GIL; if the generation thread takes it, the event loop waits
+# until that thread releases it (a compiled kernel, a yield) or the interval forces it to:
+# up to 5 ms per send, thousands of sends a second. Measured (bench_streams, 400 streams on
+# one worker): p99 lateness 610 ms at 5 ms, 13-22 ms once the start-up crowd was over at 0.5 ms.
+SWITCH_INTERVAL_S = 0.0005
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
