@@ -35,10 +35,16 @@ def trim_heap() -> bool:
     """Collect reference cycles (aborted responses leave some), then return the allocator's
     free pages to the kernel. True if the C library can (glibc), else only the collection ran."""
     gc.collect()
+    return release_free_pages()
+
+
+def release_free_pages() -> bool:
+    """Return the allocator's free pages to the kernel, without a collection (none of the
+    GIL-holding pause a full collection over many live streams takes). True on glibc."""
     fn = _malloc_trim()
     if fn is None:  # pragma: no cover - not glibc
         return False
-    fn(0)
+    fn(0)  # a ctypes call: the GIL is released while glibc walks its arenas
     return True
 
 

@@ -566,6 +566,21 @@ def test_a_stream_holds_its_unread_rows_not_whole_blocks():
     assert b.rows == 48 and b.nbytes <= (48 + CHUNK_ROWS) * 7 * 8
 
 
+def test_the_pump_returns_free_pages_after_admissions(srv):
+    # TRIM_AFTER_ADMISSIONS_S (3 s) after the last admission, while a stream runs, the pump
+    # hands the admission threads' freed pages back once (service.memory.release_free_pages)
+    from service.ws.engine import TRIM_AFTER_ADMISSIONS_S
+
+    engine = srv.app.state.stream_engine
+    before = engine.trims
+    with open_ws(srv) as ws:
+        st = start(ws, {**SMALL_REALTIME, "duration_s": TRIM_AFTER_ADMISSIONS_S + 1.5}, format="binary",
+                    samples_per_frame=100)
+        r = read_stream(ws, st)
+    assert r.end is not None and r.end["reason"] == "complete"
+    assert engine.trims == before + 1
+
+
 # ------------------------------------------------------------------ refusals and limits
 
 SMALL = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}

@@ -58,6 +58,7 @@ import orjson
 
 from service.batch import convert
 from service.convert import ConvertedScenario, block_error
+from service.memory import release_free_pages
 from service.metrics import Metrics
 from service.problems import ProblemError, scenario_problem
 from service.schemas.scenario import Scenario
@@ -79,6 +80,11 @@ GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much 
 # up to 5 ms per send, thousands of sends a second. Measured (bench_streams, 400 streams on
 # one worker): p99 lateness 610 ms at 5 ms, 13-22 ms once the start-up crowd was over at 0.5 ms.
 SWITCH_INTERVAL_S = 0.0005
+# A crowd's admissions allocate its streams' first blocks and queues in the admission
+# threads' heaps; once those are framed and sent (within ~2 s) the pages stay with the
+# process, free but fragmented. This long after the last admission, the pump hands them
+# back (service.memory.release_free_pages).
+TRIM_AFTER_ADMISSIONS_S = 3.0
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -592,6 +598,9 @@ class StreamEngine:
         self._block_s = 0.0  # running mean of a block's generation time
         self._dirty: set[Stream] = set()  # streams that asked for work since the last round
         self._urgent = False  # one of them has an empty queue
+        self._admitted = 0  # admissions since the heap was last trimmed
+        self._last_admission = 0.0  # loop time
+        self.trims = 0
 
     @property
     def active(self) -> int:
@@ -611,9 +620,13 @@ class StreamEngine:
     async def admit(self, fn: Callable[[], Any]) -> Any:
         """Run a stream's admission (:func:`admit_stream`: conversion, first block, first
         queue) in one of the admission threads, beside the generation thread."""
-        self._bind()
+        loop = self._bind()
         assert self._admission is not None
-        return await anyio.to_thread.run_sync(fn, limiter=self._admission)
+        try:
+            return await anyio.to_thread.run_sync(fn, limiter=self._admission)
+        finally:
+            self._admitted += 1
+            self._last_admission = loop.time()
 
     def request(self, stream: Stream, urgent: bool = False) -> None:
         """A stream wants frames (its queue is half empty; ``urgent``: empty)."""
@@ -753,6 +766,10 @@ class StreamEngine:
                         s.deliver(frames, err)
             if self._urgent:
                 continue
+            if self._admitted and loop.time() - self._last_admission > TRIM_AFTER_ADMISSIONS_S:
+                self._admitted = 0
+                self.trims += 1
+                await anyio.to_thread.run_sync(release_free_pages, limiter=limiter)
             pause = t_round + PUMP_INTERVAL_S - loop.time()  # rounds gather requests ...
             if pause > 0:
                 with anyio.move_on_after(pause):
