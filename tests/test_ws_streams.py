@@ -566,6 +566,25 @@ def test_a_stream_holds_its_unread_rows_not_whole_blocks():
     assert b.rows == 48 and b.nbytes <= (48 + CHUNK_ROWS) * 7 * 8
 
 
+def test_a_crowd_with_its_own_seeds_shares_one_conversion():
+    from service.ws.engine import ScenarioCache
+
+    cache = ScenarioCache(size=2)
+    base = {"version": 1, "duration_s": 2.0, "sensor": {"chip": {"dlpf_cfg": 3}}}
+    a = cache.convert(parse_scenario(json.dumps({**base, "seed": 1})))
+    b = cache.convert(parse_scenario(json.dumps({**base, "seed": 2})))
+    assert cache.hits == 1 and (a.seed, b.seed) == (1, 2) and a.config is b.config
+    # the unit drawn from the preset's spread is part of the scenario: another conversion
+    unit = {**base, "seed": 2, "sensor": {"chip": {"dlpf_cfg": 3}, "unit_seed": 5}}
+    c = cache.convert(parse_scenario(json.dumps(unit)))
+    assert cache.hits == 1 and c.config is not a.config
+    # and a stream of a shared conversion is the batch of its own scenario, bit for bit
+    want = run(scenario_to_config(parse_scenario(json.dumps({**base, "seed": 2}))).config, seed=2)
+    got = run(b.config, seed=b.seed)
+    assert np.array_equal(got.gyro_rad_s, want.gyro_rad_s)
+    assert np.array_equal(got.accel_counts, want.accel_counts)
+
+
 def test_the_pump_returns_free_pages_after_admissions(srv):
     # TRIM_AFTER_ADMISSIONS_S (3 s) after the last admission, while a stream runs, the pump
     # hands the admission threads' freed pages back once (service.memory.release_free_pages)
