@@ -14,7 +14,9 @@ as it ends:
    time to start, p50/p99/max (target p99 <= 1 s), and every sample of their short streams;
 3. **steady state**: ``--clients`` streams of ``--duration`` s (long enough for many
    generation blocks each: 2 048 samples, 2 s at 1 kHz) started together, on a fresh server;
-   lateness p50/p99/max over the window in which every stream was open, samples lost, server
+   lateness p50/p99/max over the window in which every stream was open, from ``SETTLE_S``
+   after the last start (the crowd's start-up is the time to start's figure; a line of p99
+   per tenth of the whole window shows it too), samples lost (over the whole run), server
    CPU, and the server's memory per stream (RSS of the server's process tree, median over that
    window, minus its RSS before the streams, divided by the streams);
 4. the **floor**: the same clients against a raw ASGI app under plain uvicorn (``--workers N``
@@ -65,6 +67,8 @@ SCENARIO_1K: dict[str, Any] = {
 FRAME_SAMPLES = 50  # 50 ms frames at 1 kHz
 RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as lost
 STARTUP_S = 60.0  # a server's start (imports, numba cache, workers) on a busy machine
+SETTLE_S = 5.0  # the steady state starts this long after the last stream started (its start-up
+# transient shows in the time to start and in the per-tenth p99 line, which cover it)
 
 
 # ------------------------------------------------------------------------------ the floor
@@ -392,7 +396,8 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
     ok = [r for r in results if r.error is None and not math.isnan(r.t_start)]
     t_all = max((r.t_start for r in ok), default=math.nan)
     t_first_end = min((r.t_end for r in ok), default=math.nan)
-    lat = np.concatenate([r.lateness[(r.arrivals >= t_all) & (r.arrivals <= t_first_end)] for r in ok]
+    t_steady = min(t_all + SETTLE_S, t_first_end)  # the crowd's start-up is over
+    lat = np.concatenate([r.lateness[(r.arrivals >= t_steady) & (r.arrivals <= t_first_end)] for r in ok]
                          or [np.array([math.nan])])
     arr = np.concatenate([r.arrivals for r in ok] or [np.array([])])
     late_all = np.concatenate([r.lateness for r in ok] or [np.array([], dtype=np.float32)])
@@ -401,14 +406,14 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
     for k in range(10):
         sel = (arr >= t_all + k * span / 10) & (arr < t_all + (k + 1) * span / 10)
         slices.append(f"{_q(late_all[sel], 99) * 1e3:.0f}")
-    in_window = [b for t, b in samples if t_all <= t <= t_first_end]
+    in_window = [b for t, b in samples if t_steady <= t <= t_first_end]
     per = (float(np.median(in_window)) - rss0) / clients if in_window else None
     lost = sum(r.expected - r.received for r in ok) + sum(
         int(duration_s * 1000) for r in results if r not in ok)
     errors = sorted({r.error for r in results if r.error})[:3]
     return Steady(label=impl, p50_ms=_q(lat, 50) * 1e3, p99_ms=_q(lat, 99) * 1e3, max_ms=_q(lat, 100) * 1e3,
                   lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
-                  window_s=max(0.0, t_first_end - t_all), cpu=cpu, rss_per_stream=per,
+                  window_s=max(0.0, t_first_end - t_steady), cpu=cpu, rss_per_stream=per,
                   starts=starts_ms(results), notes=[str(e) for e in errors], slices=slices)
 
 
@@ -416,9 +421,10 @@ def show(s: Steady) -> None:
     mem = f"{s.rss_per_stream / 1e3:.0f} kB/stream" if s.rss_per_stream is not None else "n/a"
     err = f", {s.errors} clients failed ({'; '.join(s.notes)})" if s.errors else ""
     print(f"  {s.label:<7} lateness p50 {s.p50_ms:7.1f} ms  p99 {s.p99_ms:7.1f} ms  max {s.max_ms:7.1f} ms  "
-          f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s all-open window; "
+          f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s steady all-open window; "
           f"server CPU {100 * s.cpu:.0f} %; memory {mem}; time to start {s.starts}]", flush=True)
-    print(f"          p99 per tenth of the window (ms): {' '.join(s.slices)}", flush=True)
+    print(f"          p99 per tenth from the last start to the first end, start-up included (ms): "
+          f"{' '.join(s.slices)}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
