@@ -52,8 +52,8 @@ class Settings(BaseSettings):
         default=200_000, ge=2, le=100_000_000,
         description="most rows of a recorded trajectory (motion times_s) a scenario may hold; more is a 413 "
                     "naming the array (building the rotation spline costs ~1 s per 100,000 rows)")
-    max_streams: int = Field(  # 200: what one worker held in bench/bench_streams.py (docs/websocket.md)
-        default=200, ge=1, le=10_000, description="concurrent sample streams; more is a 429")
+    max_streams: int = Field(  # 300: what one worker held in bench/bench_streams.py (docs/websocket.md)
+        default=300, ge=1, le=10_000, description="concurrent sample streams; more is a 429")
     max_devices: int = Field(default=8, ge=1, le=10_000, description="concurrent emulated devices")
     max_message_bytes: int = Field(
         default=8 * 1024 * 1024, ge=1024, le=1024**3,

@@ -121,7 +121,7 @@ def test_slot_limiter_counts_per_holder_and_in_all():
 
 
 def test_per_client_defaults_are_half_the_total():
-    assert Settings().streams_per_client == 100 and Settings().devices_per_client == 4  # 200 // 2, 8 // 2
+    assert Settings().streams_per_client == 150 and Settings().devices_per_client == 4  # 300 // 2, 8 // 2
     assert Settings(max_streams=1).streams_per_client == 1  # at least 1
     assert Settings(max_streams=4, max_streams_per_client=9).streams_per_client == 4  # never above the total
 
