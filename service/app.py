@@ -4,7 +4,6 @@ the environment (``IMUTWIN_*``) here, at call time. Nothing is built at import."
 from __future__ import annotations
 
 import logging
-import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from http import HTTPStatus
@@ -39,7 +38,7 @@ from service.schemas.scenario import Scenario
 from service.settings import Settings, unknown_env_settings
 from service.state import ServiceState
 from service.ws.common import DRAIN_STATE_KEY, GoingAway
-from service.ws.engine import SWITCH_INTERVAL_S, StreamEngine
+from service.ws.engine import StreamEngine
 from sim_core import MODEL_VERSION
 
 log = logging.getLogger("imutwin")
@@ -149,7 +148,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, Any]]:
         await anyio.to_thread.run_sync(warm_core)  # the first stream's start waits for no import
-        sys.setswitchinterval(SWITCH_INTERVAL_S)  # the loop gets the GIL back soon after each send
         state.ready = True
         log.info("imutwin ready (model %s)", MODEL_VERSION)
         try:

@@ -585,6 +585,28 @@ def test_a_crowd_with_its_own_seeds_shares_one_conversion():
     assert np.array_equal(got.accel_counts, want.accel_counts)
 
 
+def test_the_switch_interval_is_short_only_while_streams_run(srv):
+    # the generation thread and the event loop share the GIL (engine.SWITCH_INTERVAL_S); a
+    # process without streams (batches, tests, an app embedded elsewhere) keeps its own
+    import sys
+
+    from service.ws.engine import SWITCH_INTERVAL_S
+
+    def settled() -> float:  # the pump of an earlier test's stream notices it has none left
+        deadline = time.monotonic() + 5.0  # (within a scan, 0.5 s)
+        while sys.getswitchinterval() == SWITCH_INTERVAL_S and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return sys.getswitchinterval()
+
+    before = settled()
+    assert before != SWITCH_INTERVAL_S
+    with open_ws(srv) as ws:
+        st = start(ws, SMALL_REALTIME, format="binary", samples_per_frame=100)
+        during = sys.getswitchinterval()
+        read_stream(ws, st)
+    assert during == SWITCH_INTERVAL_S and settled() == before
+
+
 def test_the_pump_returns_free_pages_after_admissions(srv):
     # TRIM_AFTER_ADMISSIONS_S (3 s) after the last admission, while a stream runs, the pump
     # hands the admission threads' freed pages back once (service.memory.release_free_pages)

@@ -45,6 +45,7 @@ import asyncio
 import bisect
 import logging
 import math
+import sys
 import threading
 import time
 from collections import OrderedDict, deque
@@ -74,12 +75,25 @@ MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
 GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
-# The interpreter's GIL switch interval while the app runs (Python's default: 5 ms). Every
+# The interpreter's GIL switch interval while a pump runs (Python's default: 5 ms). Every
 # socket send releases the GIL; if the generation thread takes it, the event loop waits
 # until that thread releases it (a compiled kernel, a yield) or the interval forces it to:
 # up to 5 ms per send, thousands of sends a second. Measured (bench_streams, 400 streams on
 # one worker): p99 lateness 610 ms at 5 ms, 13-22 ms once the start-up crowd was over at 0.5 ms.
 SWITCH_INTERVAL_S = 0.0005
+_switch_users: list[float] = []  # the interval before the first running pump set it, per pump
+
+
+def _tune_switch_interval(on: bool) -> None:
+    """SWITCH_INTERVAL_S while any pump of this process runs; the previous value after the
+    last one ends (a process-wide setting: batches and tests without streams never see it)."""
+    if on:
+        _switch_users.append(sys.getswitchinterval())
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+    elif _switch_users:
+        before = _switch_users.pop()
+        if not _switch_users:
+            sys.setswitchinterval(before)
 # A crowd's admissions allocate its streams' first blocks and queues in the admission
 # threads' heaps; once those are framed and sent (within ~2 s) the pages stay with the
 # process, free but fragmented. This long after the last admission, the pump hands them
@@ -739,6 +753,14 @@ class StreamEngine:
         streams that asked since the last one, and every SCAN_INTERVAL_S over all of them."""
         assert self._wake is not None and self._wake_urgent is not None and self._loop is not None
         wake, urgent, loop, limiter = self._wake, self._wake_urgent, self._loop, self._limiter
+        _tune_switch_interval(True)
+        try:
+            await self._rounds(wake, urgent, loop, limiter)
+        finally:
+            _tune_switch_interval(False)
+
+    async def _rounds(self, wake: asyncio.Event, urgent: asyncio.Event, loop: asyncio.AbstractEventLoop,
+                      limiter: anyio.CapacityLimiter | None) -> None:
         last_scan = -math.inf
         while self._streams:
             t_round = loop.time()
