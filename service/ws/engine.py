@@ -11,7 +11,7 @@ since the last round (every stream, every ``SCAN_INTERVAL_S``) and, in one threa
 up every half-empty queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order
 of need (the next block of the stream about to run out first). One generation thread keeps
 the event loop's share of the GIL predictable (it yields every ``GIL_YIELD_S`` of work, and
-the app runs with a switch interval of ``SWITCH_INTERVAL_S``: see there); the compiled
+sets the switch interval to ``SWITCH_INTERVAL_S`` while it runs: see there); the compiled
 kernels do the arithmetic a block at a time.
 
 A new stream is **admitted** beside the pump, in up to ``ADMISSION_THREADS`` threads of its
