@@ -4,16 +4,24 @@ Generation and sending are separate. A stream's :class:`FrameSource` reads whole
 blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the blocks the
 batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
 columns it sends (:class:`~service.ws.frames.ColumnBuffer`) and encodes frames from them.
-All of that runs in **one** generation thread per app (an ``anyio`` capacity limiter of 1),
-driven by the :class:`StreamEngine`'s pump. Each round (at most every ``PUMP_INTERVAL_S``,
-at once when a queue ran dry) the pump takes the streams that asked since the last round
-(every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops up every half-empty
-queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order of need: the next
-block of a stream about to run out, a new stream's first block (its ``start`` message waits
-for it), the next blocks of the others. Scenario conversion for new streams runs in a
-second, admission thread, so a crowd of clients starting at once delays only their own
-start messages, never the running streams. One generation thread keeps the event loop's
-share of the GIL predictable; numpy does the arithmetic a block at a time.
+Running streams are served by **one** generation thread per app (an ``anyio`` capacity
+limiter of 1), driven by the :class:`StreamEngine`'s pump. Each round (at most every
+``PUMP_INTERVAL_S``, at once when a queue ran dry) the pump takes the streams that asked
+since the last round (every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops
+up every half-empty queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order
+of need (the next block of the stream about to run out first). One generation thread keeps
+the event loop's share of the GIL predictable (it yields every ``GIL_YIELD_S`` of work, and
+sets the switch interval to ``SWITCH_INTERVAL_S`` while it runs: see there); the compiled
+kernels do the arithmetic a block at a time.
+
+A new stream is **admitted** beside the pump, in up to ``ADMISSION_THREADS`` threads of its
+own: scenario conversion, the first block and the first queue of frames (:func:`admit_stream`)
+all happen there, and the stream joins the pump already started. So ``start`` waits for its
+own ~2 ms of work and nothing else: not for the pump's round, nor for the other new streams
+one at a time (issue 10 measured p50 31 s for 200 clients starting together when the first
+blocks, 32 768 samples each, went through the pump; docs/adr/0001-blocks-and-randomness.md,
+"Revised"). Two threads because the kernels release the GIL (two cores' worth of first
+blocks at once) while the Python parts of admission take turns with the event loop.
 
 Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
 fills it past that, so a client that reads slowly holds at most a queue of frames, one
@@ -37,8 +45,10 @@ import asyncio
 import bisect
 import logging
 import math
+import sys
+import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -47,9 +57,12 @@ import anyio
 import anyio.to_thread
 import orjson
 
+from service.batch import convert
 from service.convert import ConvertedScenario, block_error
+from service.memory import release_free_pages
 from service.metrics import Metrics
 from service.problems import ProblemError, scenario_problem
+from service.schemas.scenario import Scenario
 from service.ws.common import POLICY, CloseRequest
 from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
 from service.ws.messages import StreamOptions, nest_problem
@@ -57,9 +70,35 @@ from sim_core.simulation import Simulation
 
 log = logging.getLogger("imutwin.streams")
 
-MIN_LEAD_S = 2.0
+MIN_LEAD_S = 1.0  # beside the 1 s queue: a 1 kHz stream holds 0-2 s of rows (ADR 0001, "Revised")
 MAX_LEAD_S = 120.0
-WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 25 ms at 1 kHz)
+WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
+ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
+GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
+# The interpreter's GIL switch interval while a pump runs (Python's default: 5 ms). Every
+# socket send releases the GIL; if the generation thread takes it, the event loop waits
+# until that thread releases it (a compiled kernel, a yield) or the interval forces it to:
+# up to 5 ms per send, thousands of sends a second. Measured (bench_streams, 400 streams on
+# one worker): p99 lateness 610 ms at 5 ms, 13-22 ms once the start-up crowd was over at 0.5 ms.
+SWITCH_INTERVAL_S = 0.0005
+_switch_users: list[float] = []  # the interval before the first running pump set it, per pump
+
+
+def _tune_switch_interval(on: bool) -> None:
+    """SWITCH_INTERVAL_S while any pump of this process runs; the previous value after the
+    last one ends (a process-wide setting: batches and tests without streams never see it)."""
+    if on:
+        _switch_users.append(sys.getswitchinterval())
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+    elif _switch_users:
+        before = _switch_users.pop()
+        if not _switch_users:
+            sys.setswitchinterval(before)
+# A crowd's admissions allocate its streams' first blocks and queues in the admission
+# threads' heaps; once those are framed and sent (within ~2 s) the pages stay with the
+# process, free but fragmented. This long after the last admission, the pump hands them
+# back (service.memory.release_free_pages).
+TRIM_AFTER_ADMISSIONS_S = 3.0
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -73,7 +112,7 @@ HIST_BATCH = 16  # frames' lateness counted locally before it goes to the shared
 class FrameSource:
     """The generation side of one stream: simulation blocks -> wire columns -> frames.
 
-    Used by one thread at a time (the engine's worker, or the start job before that).
+    Used by one thread at a time (the admission thread that starts it, then the pump's).
     """
 
     def __init__(self, sim: Simulation, columns: Sequence[WireColumn], fmt: FrameFormat,
@@ -96,10 +135,6 @@ class FrameSource:
         return self.next_seq >= self.n_frames
 
     @property
-    def started(self) -> bool:
-        return self.blocks > 0
-
-    @property
     def generated_all(self) -> bool:
         return self.sim.done
 
@@ -117,6 +152,17 @@ class FrameSource:
         self._on_samples(block.n)
         self.block_seconds = time.perf_counter() - t
         return True
+
+    def prime(self, max_frames: int) -> list[Frame]:
+        """The first block and up to ``max_frames`` first frames (admission); a scenario the
+        core refuses at its first block (a ValueError: non-finite samples) is a CloseRequest
+        naming the part of the scenario at fault."""
+        try:
+            self.generate()
+        except ValueError as exc:
+            problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
+            raise CloseRequest.from_problem(problem) from None
+        return self.produce(max_frames, 0)
 
     def _rows(self, need: int) -> None:
         while self.buffer.rows < need:
@@ -152,6 +198,44 @@ class FrameSource:
                 payload = encode_json(seq, first, parts, self.names, n, last)
             out.append((seq, first, n, payload))
         return out
+
+
+class ScenarioCache:
+    """The conversions of the last ``size`` stream scenarios, by document without the seed.
+
+    A crowd of clients starting the same scenario with their own seeds (a test farm, a
+    dashboard's viewers) converts it once: conversion is about a fifth of a stream's
+    admission (~0.5 of ~2.5 ms measured) and its result, frozen dataclasses the core never
+    mutates, is shared by their simulations (docs/adr/0001-blocks-and-randomness.md,
+    "Revised"). The seed is the only part of a scenario its conversion does not depend on
+    (``unit_seed`` is part of the key). Documents longer than ``max_key_chars`` as JSON (a
+    long recorded trajectory) are converted every time, so the keys stay small. Used from
+    the admission threads (a lock around the dictionary).
+    """
+
+    def __init__(self, size: int = 32, max_key_chars: int = 65536) -> None:
+        self.size, self.max_key_chars = size, max_key_chars
+        self._items: OrderedDict[str, ConvertedScenario] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+
+    def convert(self, scenario: Scenario) -> ConvertedScenario:
+        """``service.batch.convert(scenario)``, from the cache when the rest of it was seen."""
+        key = scenario.model_dump_json(exclude={"seed"})
+        if len(key) > self.max_key_chars:
+            return convert(scenario)
+        with self._lock:
+            conv = self._items.get(key)
+            if conv is not None:
+                self._items.move_to_end(key)
+                self.hits += 1
+        if conv is None:
+            conv = convert(scenario)  # outside the lock: the other admission thread goes on
+            with self._lock:
+                self._items[key] = conv
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+        return conv._replace(seed=scenario.seed)
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -247,7 +331,6 @@ class Stream:
         self._waiter: asyncio.Future[None] | None = None
         # worker <-> loop (plain attributes: ints and bools are read whole)
         self.in_flight = False
-        self.primed: asyncio.Future[None] | None = None
         self.skip_until = 0
         self.closed = False
         self.failed: BaseException | None = None
@@ -286,15 +369,9 @@ class Stream:
         rows = self.source.rows_ahead() + len(self.queue) * self.plan.options.samples_per_frame
         return rows / (self.plan.rate_hz * self.plan.speed)
 
-    def deliver(self, frames: list[Frame], error: BaseException | None, primed: bool = False) -> None:
+    def deliver(self, frames: list[Frame], error: BaseException | None) -> None:
         if self.closed:
             return
-        p = self.primed
-        if primed and p is not None and not p.done():
-            if error is not None:
-                p.set_exception(error)
-                return
-            p.set_result(None)
         if error is not None:
             self.failed = error
         self.queue.extend(frames)
@@ -514,8 +591,7 @@ def _resolve(fut: asyncio.Future[None]) -> None:
 
 # ---------------------------------------------------------------------------------- engine
 
-TOPUP, PRIME, PREFETCH = 0, 1, 2
-PRIME_PRIORITY_S = 1.0  # a new stream's first block ranks like a running one with 1 s of data left
+TOPUP, PREFETCH = 0, 2
 Job = tuple[Stream, int, int]  # (stream, kind, frames wanted)
 Result = tuple[Stream, int, list[Frame], BaseException | None]  # kind -1: postponed
 
@@ -525,6 +601,7 @@ class StreamEngine:
 
     def __init__(self, metrics: Metrics) -> None:
         self.metrics = metrics
+        self.scenarios = ScenarioCache()  # conversions shared by a crowd's start messages
         self._streams: set[Stream] = set()
         self._pump: asyncio.Task[None] | None = None
         self._wake: asyncio.Event | None = None
@@ -535,6 +612,9 @@ class StreamEngine:
         self._block_s = 0.0  # running mean of a block's generation time
         self._dirty: set[Stream] = set()  # streams that asked for work since the last round
         self._urgent = False  # one of them has an empty queue
+        self._admitted = 0  # admissions since the heap was last trimmed
+        self._last_admission = 0.0  # loop time
+        self.trims = 0
 
     @property
     def active(self) -> int:
@@ -547,16 +627,20 @@ class StreamEngine:
             self._wake = asyncio.Event()
             self._wake_urgent = asyncio.Event()
             self._limiter = anyio.CapacityLimiter(1)
-            self._admission = anyio.CapacityLimiter(1)
+            self._admission = anyio.CapacityLimiter(ADMISSION_THREADS)
             self._pump = None
         return loop
 
     async def admit(self, fn: Callable[[], Any]) -> Any:
-        """Run a stream's preparation (scenario conversion) in the admission thread: one at a
-        time, beside the generation thread, so a crowd of starts never delays running streams."""
-        self._bind()
+        """Run a stream's admission (:func:`admit_stream`: conversion, first block, first
+        queue) in one of the admission threads, beside the generation thread."""
+        loop = self._bind()
         assert self._admission is not None
-        return await anyio.to_thread.run_sync(fn, limiter=self._admission)
+        try:
+            return await anyio.to_thread.run_sync(fn, limiter=self._admission)
+        finally:
+            self._admitted += 1
+            self._last_admission = loop.time()
 
     def request(self, stream: Stream, urgent: bool = False) -> None:
         """A stream wants frames (its queue is half empty; ``urgent``: empty)."""
@@ -568,17 +652,16 @@ class StreamEngine:
             if self._wake_urgent is not None:
                 self._wake_urgent.set()
 
-    async def start(self, stream: Stream) -> None:
-        """Register the stream and wait until the pump has generated its first block and
-        queue (raises the CloseRequest of a scenario the core refuses)."""
+    def start(self, stream: Stream, first_frames: list[Frame]) -> None:
+        """Register an admitted stream (its first block made, ``first_frames`` queued) with
+        the pump, which keeps its queue and blocks coming from now on."""
         loop = self._bind()
-        stream.primed = loop.create_future()
+        stream.deliver(first_frames, None)
         self._streams.add(stream)
         if self._pump is None or self._pump.done():
             self._pump = loop.create_task(self._run_pump(), name="imutwin-stream-pump")
             self._pump.add_done_callback(self._pump_ended)
-        self.request(stream, urgent=True)
-        await stream.primed
+        self.request(stream)
 
     def _pump_ended(self, task: asyncio.Task[None]) -> None:
         """A pump that died (a bug) must not leave streams waiting: they fail (1011)."""
@@ -587,7 +670,7 @@ class StreamEngine:
         exc = task.exception()
         log.error("the stream pump failed", exc_info=exc)
         for s in list(self._streams):
-            s.deliver([], RuntimeError("the stream generator failed"), primed=True)
+            s.deliver([], RuntimeError("the stream generator failed"))
             s.failed = s.failed or RuntimeError("the stream generator failed")
 
     def remove(self, stream: Stream) -> None:
@@ -609,22 +692,31 @@ class StreamEngine:
             if s.in_flight:  # busy in the round that just ended? look again next round
                 self._dirty.add(s)
                 continue
-            if not s.source.started:
-                blocks.append((s, PRIME, s.capacity))
-                continue
             want = s.frames_wanted()
             if want:
                 topups.append((s, TOPUP, want))
             if not s.source.generated_all and s.data_left_s() < lead:
                 blocks.append((s, PREFETCH, 0))
         topups.sort(key=lambda j: j[0].time_to_dry_s())
-        blocks.sort(key=lambda j: PRIME_PRIORITY_S if j[1] == PRIME else j[0].data_left_s())
+        blocks.sort(key=lambda j: j[0].data_left_s())
         return topups, blocks
 
     def _work(self, topups: list[Job], blocks: list[Job]) -> list[Result]:
-        """One pump round, in the generation thread: every top-up, then blocks (new streams'
-        first ones and next ones ahead of need) in order of need for about WORK_BUDGET_S."""
+        """One pump round, in the generation thread: every top-up, then next blocks ahead of
+        need, in order of need, for about WORK_BUDGET_S."""
         out: list[Result] = []
+        # the GIL goes back to the event loop after every GIL_YIELD_S of work (no convoy), not
+        # after every stream: each hand-over can cost the pump up to the loop's switch interval
+        # (5 ms), and 500 streams' top-ups a second would spend seconds a second waiting
+        yielded = time.perf_counter()
+
+        def yield_gil() -> None:
+            nonlocal yielded
+            now = time.perf_counter()
+            if now - yielded >= GIL_YIELD_S:
+                time.sleep(0)
+                yielded = time.perf_counter()
+
         for s, kind, want in topups:
             if s.closed:  # the client left while the round was planned
                 continue
@@ -634,24 +726,22 @@ class StreamEngine:
             except Exception as exc:  # a bug or a core failure: that stream closes with 1011
                 log.exception("stream %s: generation failed", s.plan.stream_id)
                 out.append((s, kind, [], exc))
-            time.sleep(0)  # let the event loop take the GIL back after each stream (no convoy)
+            yield_gil()
         end = time.perf_counter() + WORK_BUDGET_S
-        for i, (s, kind, want) in enumerate(blocks):
+        for i, (s, kind, _) in enumerate(blocks):
             if i and time.perf_counter() > end:
                 out += [(s, -1, [], None) for s, _, _ in blocks[i:]]  # not this round: the next
                 break
             if s.closed:
                 continue
-            time.sleep(0)
+            yield_gil()
             try:
                 s.source.generate()
                 self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
                                  else s.source.block_seconds)
-                frames = s.source.produce(want, 0) if kind == PRIME else []
-                out.append((s, kind, frames, None))
-            except ValueError as exc:  # the core refused the scenario at its first block
-                err = block_error(exc)
-                problem = nest_problem(scenario_problem(err), "/scenario")
+                out.append((s, kind, [], None))
+            except ValueError as exc:  # the core refused a later block (non-finite samples)
+                problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
                 out.append((s, kind, [], CloseRequest.from_problem(problem)))
             except Exception as exc:
                 log.exception("stream %s: generation failed", s.plan.stream_id)
@@ -663,6 +753,14 @@ class StreamEngine:
         streams that asked since the last one, and every SCAN_INTERVAL_S over all of them."""
         assert self._wake is not None and self._wake_urgent is not None and self._loop is not None
         wake, urgent, loop, limiter = self._wake, self._wake_urgent, self._loop, self._limiter
+        _tune_switch_interval(True)
+        try:
+            await self._rounds(wake, urgent, loop, limiter)
+        finally:
+            _tune_switch_interval(False)
+
+    async def _rounds(self, wake: asyncio.Event, urgent: asyncio.Event, loop: asyncio.AbstractEventLoop,
+                      limiter: anyio.CapacityLimiter | None) -> None:
         last_scan = -math.inf
         while self._streams:
             t_round = loop.time()
@@ -687,9 +785,13 @@ class StreamEngine:
                     if kind < 0:
                         self._dirty.add(s)
                     else:
-                        s.deliver(frames, err, primed=kind == PRIME)
+                        s.deliver(frames, err)
             if self._urgent:
                 continue
+            if self._admitted and loop.time() - self._last_admission > TRIM_AFTER_ADMISSIONS_S:
+                self._admitted = 0
+                self.trims += 1
+                await anyio.to_thread.run_sync(release_free_pages, limiter=limiter)
             pause = t_round + PUMP_INTERVAL_S - loop.time()  # rounds gather requests ...
             if pause > 0:
                 with anyio.move_on_after(pause):
