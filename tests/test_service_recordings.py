@@ -109,3 +109,20 @@ def test_cli_analyze_writes_report_plot_and_scenario(tmp_path, capsys):
     assert main(["analyze", str(csv), "--kind", "rest", "-o", str(out)]) == 0
     assert main(["analyze", str(csv), "--dlpf-cfg", "0"]) == 2
     assert "smplrt_div" in capsys.readouterr().err
+
+
+def test_the_documented_upload_examples_analyse(client):
+    """The OpenAPI examples of the analyze body (shown in /docs, and the valid uploads the fuzzer's
+    examples phase sends: generated ones are mostly constant columns) are recordings the service
+    analyses, and they match their own schema (the CSV's pattern)."""
+    import re
+
+    operation = client.get("/openapi.json").json()["paths"]["/v1/recordings/analyze"]["post"]
+    content = operation["requestBody"]["content"]
+    csv_media = content["text/csv"]
+    assert re.fullmatch(csv_media["schema"]["pattern"], csv_media["example"])
+    r = client.post("/v1/recordings/analyze", content=csv_media["example"],
+                    headers={"Content-Type": "text/csv"})
+    assert r.status_code == 200, r.text
+    r = client.post("/v1/recordings/analyze", json=content["application/json"]["example"])
+    assert r.status_code == 200, r.text

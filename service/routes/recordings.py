@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import anyio.to_thread
+import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
 
 from service.analyze import UPLOAD_TYPES, AnalyzeParams, Kind, UnitsChoice, analyze_body
@@ -21,6 +22,15 @@ State = Annotated[ServiceState, Depends(get_state)]
 # extra columns, other `key,value` lines before the header and no rate line (then fs_hz is needed).
 _CSV_PATTERN = r"^Fs,[12]\nax,ay,az,gx,gy,gz\n(-?[0-9]{1,5}(,-?[0-9]{1,5}){5}\n){20,60}$"
 
+# An example recording for /docs and for the fuzzer's examples phase (a valid upload it does not
+# have to find by chance: generated rows tend to be constant columns, which the analysis refuses):
+# 24 samples at 2 Hz (12 s, over the analysis' 10 s minimum) of a chip at rest, Z up (+1 g is
+# 16384 counts at AFS_SEL 0), counts varying by a few LSB, drawn once from a fixed seed.
+_EXAMPLE_ROWS = [[int(v) for v in row] for row in
+                 np.rint(np.random.default_rng(20261216).normal(0.0, 4.0, (24, 6))
+                         + [0, 0, 16384, 0, 0, 0])]
+_EXAMPLE_CSV = "Fs,2\nax,ay,az,gx,gy,gz\n" + "".join(",".join(map(str, r)) + "\n" for r in _EXAMPLE_ROWS)
+
 _BODY = {
     "requestBody": {
         "required": True,
@@ -33,10 +43,12 @@ _BODY = {
                        "array with those fields (or imutwin's NPY batch); `application/json`: "
                        "`{\"fs_hz\": rate, \"rows\": [[ax, ay, az, gx, gy, gz], ...]}`. "
                        "The analysis needs at least 10 s of samples.",
-        "content": {"text/csv": {"schema": {"type": "string", "pattern": _CSV_PATTERN}},
+        "content": {"text/csv": {"schema": {"type": "string", "pattern": _CSV_PATTERN},
+                                 "example": _EXAMPLE_CSV},
                     "application/x-npy": {"schema": {"type": "string", "format": "binary"}},
                     "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
-                    "application/json": {"schema": RecordingUpload.model_json_schema()}},
+                    "application/json": {"schema": RecordingUpload.model_json_schema(),
+                                         "example": {"fs_hz": 2, "rows": _EXAMPLE_ROWS}}},
     }
 }
 
