@@ -97,6 +97,15 @@ class PieceResult:
     seconds: float
 
 
+def piece_count(n_samples: int, block: int, piece_samples: int) -> int:
+    """How many pieces :func:`piece_ranges` makes, without making them (a plan checks this
+    against its limits before it holds a tuple per piece)."""
+    if n_samples < 1 or block < 1 or piece_samples < 1:
+        raise ValueError(f"n_samples, block and piece_samples must be >= 1, got {n_samples}, {block}, "
+                         f"{piece_samples}")
+    return math.ceil(math.ceil(n_samples / block) / max(1, piece_samples // block))
+
+
 def piece_ranges(n_samples: int, block: int, piece_samples: int) -> list[tuple[int, int]]:
     """``(first_block, n_blocks)`` of each piece of a unit of ``n_samples`` output samples in
     generation blocks of ``block`` samples, pieces of about ``piece_samples`` (rounded to whole
@@ -112,6 +121,11 @@ def piece_ranges(n_samples: int, block: int, piece_samples: int) -> list[tuple[i
 def unit_pieces(config: SimulationConfig, piece_samples: int) -> list[tuple[int, int]]:
     """:func:`piece_ranges` for a unit of ``config`` (its sampler's generation block)."""
     return piece_ranges(config.n_samples, block_samples(int(config.sampling.decimation)), piece_samples)
+
+
+def unit_piece_count(config: SimulationConfig, piece_samples: int) -> int:
+    """:func:`piece_count` for a unit of ``config``."""
+    return piece_count(config.n_samples, block_samples(int(config.sampling.decimation)), piece_samples)
 
 
 def unit_dir(root: str, unit: int) -> str:

@@ -31,7 +31,7 @@ from service.convert import parse_scenario, scenario_to_config
 from service.problems import ProblemError
 from service.schemas.campaign import CampaignSpec
 from sim_core import MODEL_VERSION
-from sim_core.campaign import PieceResult, PieceTask, dictionary_columns, piece_ranges, run_piece
+from sim_core.campaign import PieceResult, PieceTask, dictionary_columns, piece_count, piece_ranges, run_piece
 from sim_core.presets import load_preset
 from sim_core.simulation import SampleBlock, Simulation, block_column, run
 
@@ -120,6 +120,39 @@ def test_piece_ranges_cover_every_block_once_in_whole_blocks():
         assert (r[-1][0] + r[-1][1]) * block >= n > r[-1][0] * block  # the last block holds the end
     assert piece_ranges(70_000, 32768, 32768) == [(0, 1), (1, 1), (2, 1)]
     assert piece_ranges(10**6, 4096, 50_000) == [(b, min(12, 245 - b)) for b in range(0, 245, 12)]
+
+
+def test_piece_count_is_the_number_of_piece_ranges():
+    for n, block, per in ((70_000, 32768, 32768), (70_000, 32768, 1), (1, 512, 10**6), (10**6, 4096, 50_000),
+                          (10**6, 2048, 2047), (2049, 2048, 2048), (4096, 2048, 4095)):
+        assert piece_count(n, block, per) == len(piece_ranges(n, block, per)), (n, block, per)
+
+
+def test_a_huge_campaign_is_refused_before_its_pieces_are_made():
+    """Found by the fuzzer after the 2,048-sample blocks: a day-long scenario in one-sample pieces
+    held a tuple per block (42,188 a unit of a day at 1 kHz; over 5 GB in the fuzz run) before the sample
+    limit refused it. Now the limits are checked on counts; the plan's peak allocation stays at what
+    the conversions need."""
+    import tracemalloc
+
+    # 32 variants of a day at 1 kHz: the plan converts every variant's first unit before it can count
+    day = spec(unit_seeds={"count": 1}, noise_seeds={"count": 1},
+               grid=[{"name": "d", "pointer": "/duration_s", "values": [86_400.0 + k for k in range(32)]}])
+    day["output"] = {"piece_samples": 1}
+    tracemalloc.start()
+    try:
+        with pytest.raises(ProblemError) as e:
+            parse_campaign(json.dumps(day), max_samples=10**6)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert e.value.status == 413
+    print(f"plan peak {peak / 1e6:.1f} MB")
+    assert peak < 32e6, peak  # the old plan: 131 MB here (a tuple per block of 32 variants)
+    with pytest.raises(ProblemError) as e:  # no sample limit: the piece count says no, at its member
+        parse_campaign(json.dumps(day))
+    p = e.value.body()
+    assert (p["status"], p["pointer"]) == (422, "/output/piece_samples") and "pieces" in p["detail"], p
 
 
 def test_dictionary_pages_where_they_pay():

@@ -153,14 +153,9 @@ def control(kind: str) -> str:
     return json.dumps({"type": kind})
 
 
-class Stream(StreamProtocol):
-    """A stream read in this thread: ``with client.stream(...) as s: for block in s: ...``.
-
-    Iterating yields each frame's samples (a structured array, fields as ``start.columns``);
-    :meth:`frames` yields :class:`~imutwin.client.decode.Frame` (with ``seq`` and
-    ``first_sample``). It ends after ``end`` (``stream.end``: the server's totals). Iterating
-    without ``with`` opens the connection and closes it at the end.
-    """
+class _Endpoint(StreamProtocol):
+    """What both stream classes hold before they connect: the URL, the ``start`` message to
+    send, the key and the timeouts."""
 
     def __init__(self, url: str, scenario: dict[str, Any], options: dict[str, Any], *, api_key: str | None,
                  on_gap: Callable[[Gap], None] | None, skip_samples: int, open_timeout_s: float,
@@ -171,6 +166,19 @@ class Stream(StreamProtocol):
         self._api_key = api_key
         self._open_timeout_s = open_timeout_s
         self._recv_timeout_s = recv_timeout_s
+
+
+class Stream(_Endpoint):
+    """A stream read in this thread: ``with client.stream(...) as s: for block in s: ...``.
+
+    Iterating yields each frame's samples (a structured array, fields as ``start.columns``);
+    :meth:`frames` yields :class:`~imutwin.client.decode.Frame` (with ``seq`` and
+    ``first_sample``). It ends after ``end`` (``stream.end``: the server's totals). Iterating
+    without ``with`` opens the connection and closes it at the end.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self._ws: ClientConnection | None = None
         self._stack = ExitStack()
 
@@ -250,19 +258,12 @@ class Stream(StreamProtocol):
         self.close()
 
 
-class AsyncStream(StreamProtocol):
+class AsyncStream(_Endpoint):
     """The same stream for asyncio: ``async with client.stream(...) as s: async for block in
     s: ...``; ``await s.pause()``, ``await s.resume()``, ``await s.stop()``."""
 
-    def __init__(self, url: str, scenario: dict[str, Any], options: dict[str, Any], *, api_key: str | None,
-                 on_gap: Callable[[Gap], None] | None, skip_samples: int, open_timeout_s: float,
-                 recv_timeout_s: float) -> None:
-        super().__init__(on_gap, skip_samples)
-        self.url = url
-        self._first = start_message(scenario, options)
-        self._api_key = api_key
-        self._open_timeout_s = open_timeout_s
-        self._recv_timeout_s = recv_timeout_s
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self._ws: AsyncConnection | None = None
 
     async def open(self) -> AsyncStream:

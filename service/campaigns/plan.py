@@ -29,7 +29,7 @@ from service.convert import (
 from service.problems import FieldError, ProblemError, ScenarioError, escape_pointer_token, validation_problem
 from service.schemas.campaign import RESERVED_COLUMNS, CampaignSpec
 from service.schemas.scenario import Scenario
-from sim_core.campaign import ColumnSpec, ParamColumn, ParamValue, unit_pieces
+from sim_core.campaign import ColumnSpec, ParamColumn, ParamValue, unit_piece_count, unit_pieces
 from sim_core.presets import load_preset
 from sim_core.simulation import Simulation
 
@@ -179,6 +179,12 @@ def unit_document(scenario: Mapping[str, Any], variant: Variant, unit: UnitSpec)
 
 # ------------------------------------------------------------------------ validation
 
+# Most pieces (Dask tasks) in one campaign. Each costs the scheduler about a millisecond and the
+# plan a tuple; at the default piece size (262,144 samples) 100,000 pieces are 2.6e10 samples,
+# above the default IMUTWIN_MAX_CAMPAIGN_SAMPLES, so only small piece_samples reach it.
+MAX_PIECES = 100_000
+
+
 def invalid_campaign(pointer: str, detail: str, code: str = "value_error") -> ProblemError:
     return ProblemError(422, "invalid-campaign", f"{pointer or '/'}: {detail}",
                         [FieldError(detail=detail, pointer=pointer, code=code)])
@@ -308,7 +314,7 @@ def plan_campaign(document: Any, *, max_samples: int | None = None) -> CampaignP
         except ProblemError as exc:
             raise _variant_problem(exc, v) from None
     column_names = set(RESERVED_COLUMNS)
-    planned: list[PlannedUnit] = []
+    converted: list[tuple[UnitSpec, ConvertedScenario, dict[str, ParamValue], dict[str, Any]]] = []
     out_spec = None
     variant_samples: dict[int, int] = {}
     for u in units:
@@ -334,13 +340,21 @@ def plan_campaign(document: Any, *, max_samples: int | None = None) -> CampaignP
             if clash:  # pragma: no cover - parameter names are lower case, columns carry units
                 raise invalid_campaign("/sweep", f"parameter names {sorted(clash)} are output columns")
         variant_samples.setdefault(u.variant, conv.config.n_samples)
-        pieces = tuple(unit_pieces(conv.config, spec.output.piece_samples))
-        planned.append(PlannedUnit(spec=u, converted=conv, pieces=pieces, params=dict(v.params),
-                                   drawn=_truth(u, sc, conv)))
+        converted.append((u, conv, dict(v.params), _truth(u, sc, conv)))
     assert out_spec is not None
-    total = sum(p.n_samples for p in planned)
+    total = sum(conv.config.n_samples for _, conv, _, _ in converted)
     if max_samples is not None and total > max_samples:
         raise too_large(total, max_samples)
+    # the pieces are counted before they are made: a tuple per piece of a huge campaign in small
+    # pieces would hold gigabytes before any limit said no
+    n_pieces = sum(unit_piece_count(conv.config, spec.output.piece_samples) for _, conv, _, _ in converted)
+    if n_pieces > MAX_PIECES:
+        raise invalid_campaign("/output/piece_samples",
+                               f"{spec.output.piece_samples} samples a piece make {n_pieces} pieces (tasks); "
+                               f"at most {MAX_PIECES} in one campaign: larger pieces")
+    size = spec.output.piece_samples
+    planned = [PlannedUnit(spec=u, converted=conv, pieces=tuple(unit_pieces(conv.config, size)),
+                           params=params_, drawn=drawn) for u, conv, params_, drawn in converted]
     cols = tuple(ColumnSpec(name=c.name, attr=c.attr, axis=c.axis, scale=c.scale) for c in out_spec.columns)
     return CampaignPlan(spec=spec, document=document, variants=variants,
                         variant_scenarios=[s.model_dump(mode="json") for s in scenarios], units=planned,
