@@ -142,6 +142,7 @@ def test_routes(srv: LiveServer) -> None:
 def test_embedded_examples_are_the_example_files(page: Page) -> None:
     embedded = page.page.evaluate("window.imutwin.examples")
     assert embedded, "no examples in the page"
+    assert sorted(embedded) == sorted(f.stem for f in EXAMPLES.glob("*.json"))  # every example, no other
     for name, doc in embedded.items():
         assert doc == json.loads((EXAMPLES / f"{name}.json").read_text()), name
     assert page.page.input_value("#example") == "paper-three-planes"
@@ -237,6 +238,15 @@ def _journey(page: Page, srv: LiveServer, api: httpx.Client, tmp_path: Path) -> 
     # the output members the page replaced change the columns, never the samples
     assert as_written["columns"]["gyro_x_dps"] == cols["gyro_x_dps"]
     assert as_written["columns"]["accel_z_g"] == cols["accel_z_g"]
+    # switching example clears the batch shown: its plots, summary and counts were another document's
+    page.validated(lambda: p.select_option("#example", "vehicle"))
+    assert p.get_attribute("#batch-summary", "data-samples") is None and page.text("#batch-summary") == ""
+    assert p.evaluate("""(() => {
+        const c = document.querySelector('#batch-plots canvas[data-plot=gyro_x]');
+        return c.getContext('2d').getImageData(0, 0, c.width, c.height).data.some(v => v !== 0);
+    })()""") is False
+    assert page.text("#counts").startswith("Run a batch")
+    page.validated(lambda: p.select_option("#example", "paper-three-planes"))
 
     # Live stream: frames arrive; pause stops the counter, resume restarts it, stop ends it
     p.select_option("#stream-speed", "5")  # 5 s of stream per second: a full plot window soon

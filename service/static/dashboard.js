@@ -52,6 +52,176 @@ const EXAMPLES = {
     temperature: {type: "warmup", ambient_degc: 20.0, rise_degc: 15.0, tau_s: 120.0},
     output: {fields: ["si", "temperature", "counts"], units: "dps_g"},
   },
+  "vehicle": {
+    "version": 1,
+    "name": "A car-like run: accelerate, turn left, brake, with engine vibration",
+    "description": "Heading turns 90 deg to the left (compass heading goes from 0 to 270 deg: compass = -heading_deg), the body rolls into the turn and pitches under acceleration; the linear acceleration (navigation frame, east-north-up) follows a jerk-limited profile and the engine adds vibration on two axes.",
+    "duration_s": 30.0,
+    "seed": 3,
+    "sensor": {
+      "preset": "mpu6050",
+      "unit_seed": 11,
+      "chip": {
+        "fs_sel": 1,
+        "afs_sel": 1,
+        "dlpf_cfg": 2,
+        "smplrt_div": 4
+      }
+    },
+    "motion": {
+      "attitude": {
+        "type": "euler_profile",
+        "heading": {
+          "initial_deg": 0.0,
+          "segments": [
+            {
+              "type": "hold",
+              "duration_s": 8.0
+            },
+            {
+              "type": "ramp_to",
+              "target_deg": 90.0,
+              "rate_limit_dps": 15.0
+            },
+            {
+              "type": "hold",
+              "duration_s": 16.0
+            }
+          ]
+        },
+        "pitch": {
+          "initial_deg": 0.0,
+          "segments": [
+            {
+              "type": "ramp_to",
+              "target_deg": -1.5,
+              "rate_limit_dps": 1.0
+            },
+            {
+              "type": "hold",
+              "duration_s": 3.0
+            },
+            {
+              "type": "ramp_to",
+              "target_deg": 0.0,
+              "rate_limit_dps": 1.0
+            },
+            {
+              "type": "sinusoid",
+              "amplitude_deg": 0.3,
+              "frequency_hz": 1.2,
+              "duration_s": 20.0
+            }
+          ]
+        },
+        "roll": {
+          "initial_deg": 0.0,
+          "segments": [
+            {
+              "type": "hold",
+              "duration_s": 8.0
+            },
+            {
+              "type": "ramp_to",
+              "target_deg": -3.0,
+              "rate_limit_dps": 3.0
+            },
+            {
+              "type": "hold",
+              "duration_s": 4.0
+            },
+            {
+              "type": "ramp_to",
+              "target_deg": 0.0,
+              "rate_limit_dps": 3.0
+            }
+          ]
+        }
+      },
+      "linear": {
+        "type": "accel_profile",
+        "y": {
+          "initial_m_s2": 0.0,
+          "segments": [
+            {
+              "type": "ramp_to",
+              "target_m_s2": 2.5,
+              "jerk_limit_m_s3": 2.0
+            },
+            {
+              "type": "hold",
+              "duration_s": 3.0
+            },
+            {
+              "type": "ramp_to",
+              "target_m_s2": 0.0,
+              "jerk_limit_m_s3": 2.0
+            }
+          ]
+        },
+        "x": {
+          "initial_m_s2": 0.0,
+          "segments": [
+            {
+              "type": "hold",
+              "duration_s": 22.0
+            },
+            {
+              "type": "ramp_to",
+              "target_m_s2": 3.0,
+              "jerk_limit_m_s3": 3.0
+            },
+            {
+              "type": "hold",
+              "duration_s": 2.0
+            },
+            {
+              "type": "ramp_to",
+              "target_m_s2": 0.0,
+              "jerk_limit_m_s3": 3.0
+            }
+          ]
+        },
+        "vibration": [
+          {
+            "axis": "z",
+            "amplitude_m_s2": 0.4,
+            "frequency_hz": 27.0
+          },
+          {
+            "axis": "x",
+            "amplitude_m_s2": 0.15,
+            "frequency_hz": 41.0,
+            "phase_deg": 30.0
+          }
+        ]
+      },
+      "mounting": {
+        "rotation": {
+          "heading_deg": 0.0,
+          "pitch_deg": 0.0,
+          "roll_deg": 0.0
+        },
+        "lever_arm_b_m": [
+          0.0,
+          0.5,
+          0.2
+        ]
+      }
+    },
+    "temperature": {
+      "type": "constant",
+      "temp_degc": 30.0
+    },
+    "output": {
+      "fields": [
+        "si",
+        "truth",
+        "temperature"
+      ],
+      "units": "dps_g"
+    }
+  },
 };
 const DEFAULT_EXAMPLE = "paper-three-planes";
 const MAX_PLOT_SAMPLES = 100000; // columnar JSON of more is slow to parse and pointless to draw
@@ -689,9 +859,21 @@ function applyPreset(name) {
   return validate();
 }
 
+/** Forget the batch shown (plots, summary, counts): it belonged to the previous document. */
+function clearBatch() {
+  for (const c of Object.values(batchGrid || {})) c.getContext("2d").clearRect(0, 0, c.width, c.height);
+  const s = $("batch-summary");
+  s.textContent = "";
+  delete s.dataset.samples;
+  delete s.dataset.firstGyroX;
+  $("counts").replaceChildren("Run a batch to see the int16 register values.");
+  imutwin.lastRun = null;
+}
+
 function loadExample(key) {
   editor.set(EXAMPLES[key]);
   clearProblem();
+  clearBatch();
   return validate();
 }
 
