@@ -125,17 +125,31 @@ def start(
 ) -> subprocess.Popen[bytes]:
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **(env or {})},
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_ready(proc, f"http://{HOST}:{port}/docs", timeout_s, need_200=False)
+    except RuntimeError:
+        proc.kill()
+        raise RuntimeError(f"server did not start: {cmd}") from None
+    return proc
+
+
+def wait_ready(proc: subprocess.Popen[Any], url: str, timeout_s: float = 120.0, *,
+               need_200: bool = True) -> None:
+    """Poll ``url`` until the server in ``proc`` answers (with 200 when ``need_200``: a
+    /readyz), or raise RuntimeError when it exits or ``timeout_s`` passes. The benches that
+    start ``imutwin serve`` subprocesses share this (bench_workers, soak)."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    while True:
         try:
-            httpx.get(f"http://{HOST}:{port}/docs", timeout=1.0)
-            return proc
-        except httpx.TransportError:
-            if proc.poll() is not None:
-                raise RuntimeError(f"server exited: {cmd}") from None
-            time.sleep(0.2)
-    proc.kill()
-    raise RuntimeError(f"server did not start: {cmd}")
+            if httpx.get(url, timeout=2.0).status_code == 200 or not need_200:
+                return
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError(f"the server exited with {proc.returncode}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the server did not answer {url} in {timeout_s} s")
+        time.sleep(0.2)
 
 
 def stop(proc: subprocess.Popen[bytes]) -> None:

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from bench_service import wait_ready  # one readiness wait for the benches' servers (this folder)
 from bench_streams import machine_jitter  # the same floor figure as the other benches (this folder)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,16 +141,10 @@ class Server:
         self.proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(self.port),
                                       "--workers", str(workers)], cwd=ROOT, env=env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"imutwin serve --workers {workers} did not start")
-            time.sleep(0.2)
+        try:
+            wait_ready(self.proc, f"{self.url}/readyz", 120)
+        except RuntimeError as exc:
+            raise RuntimeError(f"imutwin serve --workers {workers} did not start: {exc}") from None
 
     @property
     def url(self) -> str:

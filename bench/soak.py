@@ -49,6 +49,7 @@ from typing import Any
 
 import httpx
 import numpy as np
+from bench_service import wait_ready  # one readiness wait for the benches' servers (this folder)
 from bench_streams import machine_jitter  # the same floor figure as the stream bench (this folder)
 
 from service.ws.frames import HEADER  # the binary frame header (docs/websocket.md)
@@ -96,17 +97,7 @@ class Server:
         self.log = tempfile.TemporaryFile(mode="w+")  # the server's log, summarised at the end
         self.proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--host", HOST,
                                       "--port", str(self.port)], env=full, stdout=self.log, stderr=self.log)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the server exited with {self.proc.returncode}")
-            time.sleep(0.2)
-        raise RuntimeError("the server did not become ready")
+        wait_ready(self.proc, f"{self.url}/readyz", 60)
 
     def sample(self) -> Sample:
         pid = self.proc.pid
