@@ -26,13 +26,16 @@ Run: ``python bench/bench_chain.py [--quick] [--rounds N] [--gnss-ins-sim PATH]`
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as bench_core (its comment says why)
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repo, as bench_startup does
 

@@ -46,7 +46,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread for every case, set before numpy loads OpenBLAS. Every case is single-threaded,
+# but the paper model's (n, 3) @ (3, 3) products wake OpenBLAS's helper threads, which keep a
+# core busy into the cases after it. Measured, --quick, same machine back to back: ideal 1 kHz
+# 0.254x the floor by wall clock and 0.132x by CPU time (the process used more CPU than wall
+# time) with them; 0.363x and 0.364x with one thread.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 from sim_core.chip.chain import Mpu6050Chain, Mpu6050FastChain, Mpu6050Settings
 from sim_core.errors import AccelErrors, GyroErrors
@@ -239,7 +246,8 @@ def ratio_text(num: list[float], den: list[float]) -> str:
 
 
 def machine() -> str:
-    return f"{platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}"
+    return (f"{platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+            f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
 
 
 def core_cases(duration_s: float, workdir: Path) -> list[Case]:
