@@ -26,9 +26,17 @@ blocks at once) while the Python parts of admission take turns with the event lo
 Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
 fills it past that, so a client that reads slowly holds at most a queue of frames, one
 column buffer and the transport's write buffer (plus what the kernel buffers for the
-socket). The sender (one coroutine per connection) sends frame ``k`` at its deadline
-``t0 + paused + (first_sample + n) / (rate * speed)`` on the loop's monotonic clock,
-computed from the stream's start each time (sleeps never accumulate drift). A real-time
+socket). Frame ``k`` is due at ``t0 + paused + (first_sample + n) / (rate * speed)`` on the
+loop's monotonic clock, computed from the stream's start each time (sleeps never accumulate
+drift). Each connection has a sender coroutine (:meth:`Stream.run`), but in the common case -
+a frame queued, not paused, due before the next heartbeat - it parks and the app's
+:class:`Dispatcher` sends: one timer for all parked streams, which at each deadline sends the
+due frames of every stream due, stepping each send in place (a send into a socket with room
+finishes without a task), and hands a stream back to its coroutine for everything else
+(pause, stop, skips, gaps, heartbeats, a full socket, errors). A coroutine per stream woken
+for every frame cost the event loop 57 us of CPU a frame against 20 us for the same work in
+lockstep; with the dispatcher, 34 us (in process, 300 streams, 20 s; docs/adr/0008, "Revised
+(2026-12-17, second)"). A real-time
 stream that falls ``max_lag_s`` behind (the queue's span, at least ``MIN_LAG_S``) applies its
 policy: ``skip`` drops the frames already due (a ``gap`` message names them) and carries on
 with the current one; ``close`` ends the stream with 1008.
@@ -43,13 +51,15 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import heapq
+import itertools
 import logging
 import math
 import sys
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -311,14 +321,14 @@ class StreamPlan:
         return max(MIN_LAG_S, self.queue_frames * self.frame_interval_s)
 
 
-SendFn = Callable[[str | bytes], Awaitable[None]]
+SendFn = Callable[[str | bytes], Coroutine[Any, Any, None]]  # an async def: the dispatcher steps it
 
 
 class Stream:
     """The loop side of one stream: the bounded queue, the control state, the sender."""
 
     def __init__(self, plan: StreamPlan, source: FrameSource, send: SendFn, metrics: Metrics,
-                 wake_engine: Callable[[Stream, bool], None]) -> None:
+                 wake_engine: Callable[[Stream, bool], None], dispatcher: Dispatcher | None = None) -> None:
         self.plan = plan
         self.source = source
         self.capacity = plan.queue_frames
@@ -348,6 +358,19 @@ class Stream:
         self.samples_skipped = 0
         self._expected_seq = 0  # the next frame the client would get without skips
         self.lateness = LatenessStats()
+        self.dispatched = 0  # frames the dispatcher sent
+        self.sent_by_run = 0  # frames run() sent itself (the slow paths)
+        # the dispatcher's side (see Dispatcher): set by run()
+        self._dispatcher = dispatcher
+        self._parked: asyncio.Future[None] | None = None
+        self._pending_send: tuple[Coroutine[Any, Any, None], Any, int, int, float] | None = None
+        hist = metrics.stream_lateness
+        self._hist = hist
+        self._counts, self._late_total, self._batched = [0] * len(hist.buckets), 0.0, 0
+        self._per_s = plan.rate_hz * plan.speed
+        self._hb = plan.options.heartbeat_s
+        self._max_lag = plan.max_lag_s
+        self._half = self.capacity // 2
 
     # --- engine side -------------------------------------------------------------------
 
@@ -375,7 +398,11 @@ class Stream:
         if error is not None:
             self.failed = error
         self.queue.extend(frames)
-        self._poke()
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+        if error is not None:
+            self._unpark()
 
     # --- control (receiver side) -------------------------------------------------------
 
@@ -383,6 +410,16 @@ class Stream:
         w = self._waiter
         if w is not None and not w.done():
             w.set_result(None)
+        self._unpark()
+
+    def _unpark(self, exc: BaseException | None = None) -> None:
+        """Hand the stream back from the dispatcher to :meth:`run` (with ``exc`` to raise)."""
+        fut, self._parked = self._parked, None
+        if fut is not None and not fut.done():
+            if exc is None:
+                fut.set_result(None)
+            else:
+                fut.set_exception(exc)
 
     async def pause(self) -> None:
         if not self.paused:
@@ -479,25 +516,103 @@ class Stream:
         await self.send_json({"type": "gap", "first_seq": a, "last_seq": upto_seq - 1, "first_sample": first,
                               "n_samples": n, "reason": "the client fell more than max_lag_s behind"})
 
+    def _account(self, seq: int, n: int, late: float) -> None:
+        """A frame sent ``late`` s after its deadline: lateness (to the app's histogram in
+        batches of ``HIST_BATCH``) and the stream's totals."""
+        if late < 0.0:
+            late = 0.0
+        self._counts[bisect.bisect_left(self._hist.buckets, late)] += 1
+        self._late_total += late
+        self._batched += 1
+        if self._batched >= HIST_BATCH:
+            self._flush_lateness()
+        self.lateness.observe(late)
+        self._expected_seq = seq + 1
+        self.frames_sent += 1
+        self.samples_sent += n
+
+    def _flush_lateness(self) -> None:
+        if self._batched:
+            self._hist.add_counts(self._counts, self._late_total)
+            self._counts, self._late_total, self._batched = [0] * len(self._hist.buckets), 0.0, 0
+
+    def dispatch(self, now: float) -> float | None:
+        """The dispatcher's turn (the common path of :meth:`run`, for a parked stream): send
+        every frame at the head of the queue that is due at ``now``, and return when the next
+        one is due; or hand the stream back to :meth:`run` (``None``) as soon as anything is
+        not the common case: an empty queue, a pause or stop, a skip, a gap to report, a
+        frame more than ``max_lag_s`` late, a heartbeat due first, a control message being
+        sent, a send that has to wait for the socket, or an error."""
+        q = self.queue
+        loop = self._loop
+        while True:
+            if not q or self.paused or self.stop_requested or self.closed or self._lock.locked():
+                self._unpark()
+                return None
+            seq, first, n, payload = q[0]
+            due = self.t0 + self.paused_total + (first + n) / self._per_s
+            if due > now:
+                if due > self.last_sent + self._hb:  # a heartbeat goes first: run()'s slow path
+                    self._unpark()
+                    return None
+                return due
+            if seq < self.skip_until or seq != self._expected_seq or now - due > self._max_lag:
+                self._unpark()
+                return None
+            q.popleft()
+            coro = self._send_raw(payload)
+            try:
+                waits_on = _run_eagerly(coro)
+            except BaseException as exc:  # the client left (Gone), or a bug: run() raises it
+                self._unpark(exc)
+                return None
+            if waits_on is not _DONE:  # the socket is full: run() finishes this send and waits
+                self._pending_send = (coro, waits_on, seq, n, due)
+                self._unpark()
+                return None
+            now = loop.time()
+            self.last_sent = now
+            self._account(seq, n, now - due)
+            self.dispatched += 1
+            if len(q) <= self._half:
+                self._wake_engine(self, not q)
+
+    async def _park(self, due: float) -> None:
+        """Leave the stream's sending to the dispatcher from ``due`` on, until it hands it back."""
+        assert self._dispatcher is not None
+        fut = self._dispatcher.park(self, due)
+        self._parked = fut
+        try:
+            await fut
+        finally:
+            self._parked = None
+        pending, self._pending_send = self._pending_send, None
+        if pending is not None:  # a send the dispatcher began and the socket made wait
+            coro, waits_on, seq, n, due = pending
+            async with self._lock:
+                await _finish(coro, waits_on)
+                self.last_sent = self._loop.time()
+            self._account(seq, n, self.last_sent - due)
+            self.sent_by_run += 1
+            if len(self.queue) <= self._half:
+                self._wake_engine(self, not self.queue)
+
     async def run(self) -> str:
         """Send every frame on schedule; returns the end reason ('complete' or 'stopped').
         Raises :class:`~service.ws.common.CloseRequest` for policy 'close'.
 
         The common case - a frame queued, not paused, its deadline before the next heartbeat
-        - takes one timed sleep and one send; everything else goes through the slow paths.
-        Lateness goes to the app's histogram in batches (``HIST_BATCH`` frames)."""
+        - is the dispatcher's (:meth:`dispatch`): this coroutine parks until the dispatcher
+        hands the stream back, and takes every other case itself."""
         p = self.plan
         f = p.options.samples_per_frame
         realtime = p.realtime
-        per_s = p.rate_hz * p.speed
-        max_lag = p.max_lag_s
-        hb = p.options.heartbeat_s
-        half = self.capacity // 2
+        per_s = self._per_s
+        max_lag = self._max_lag
+        hb = self._hb
         loop = self._loop
         q = self.queue
-        hist = self._metrics.stream_lateness
-        bounds, counts, total, batched = hist.buckets, [0] * len(hist.buckets), 0.0, 0
-        stats = self.lateness
+        dispatcher = self._dispatcher if realtime else None
         self.t0 = self.last_sent = loop.time()
         try:
             while True:
@@ -512,6 +627,10 @@ class Stream:
                 if realtime:
                     due = self.t0 + self.paused_total + (first + n) / per_s
                     if not self.paused and loop.time() < due <= self.last_sent + hb:
+                        if (dispatcher is not None and seq == self._expected_seq and not self.stop_requested
+                                and not self._lock.locked()):
+                            await self._park(due)
+                            continue  # the dispatcher sent what it could: look again
                         await self._sleep_until(due)
                     due = self.t0 + self.paused_total + (first + n) / per_s
                 if self.paused or self.stop_requested or (realtime and loop.time() < due):
@@ -541,25 +660,17 @@ class Stream:
                     await self._send_raw(payload)
                     now = loop.time()
                     self.last_sent = now
+                self.sent_by_run += 1
                 if realtime:
-                    late = now - due
-                    if late < 0.0:
-                        late = 0.0
-                    counts[bisect.bisect_left(bounds, late)] += 1
-                    total += late
-                    batched += 1
-                    if batched >= HIST_BATCH:
-                        hist.add_counts(counts, total)
-                        counts, total, batched = [0] * len(bounds), 0.0, 0
-                    stats.observe(late)
-                self._expected_seq = seq + 1
-                self.frames_sent += 1
-                self.samples_sent += n
-                if len(q) <= half:
+                    self._account(seq, n, now - due)
+                else:
+                    self._expected_seq = seq + 1
+                    self.frames_sent += 1
+                    self.samples_sent += n
+                if len(q) <= self._half:
                     self._wake_engine(self, not q)
         finally:
-            if batched:
-                hist.add_counts(counts, total)
+            self._flush_lateness()
         if self.stop_requested and self._expected_seq < p.n_frames:
             return "stopped"
         await self._report_gap(p.n_frames, p.n_samples)  # skip_until < n_frames: normally nothing
@@ -589,6 +700,90 @@ def _resolve(fut: asyncio.Future[None]) -> None:
         fut.set_result(None)
 
 
+_DONE = object()
+
+
+def _run_eagerly(coro: Coroutine[Any, Any, None]) -> Any:
+    """Run ``coro`` now, in the caller, until it finishes (returns ``_DONE``) or first waits
+    (returns what it yielded: the future it waits on, for :func:`_finish`); its exceptions
+    propagate. A send to a socket with room in its buffers finishes here without a task."""
+    try:
+        return coro.send(None)
+    except StopIteration:
+        return _DONE
+
+
+async def _finish(coro: Coroutine[Any, Any, None], waits_on: Any) -> None:
+    """The rest of a coroutine :func:`_run_eagerly` left waiting on ``waits_on``, in the
+    current task: what an asyncio Task does with a coroutine it steps."""
+    while True:
+        try:
+            if waits_on is None:  # a bare yield (asyncio.sleep(0))
+                await asyncio.sleep(0)
+            else:
+                waits_on._asyncio_future_blocking = False
+                await waits_on
+        except BaseException as exc:  # noqa: BLE001 - thrown into the coroutine, as a Task does
+            try:
+                waits_on = coro.throw(exc)
+            except StopIteration:
+                return
+            continue
+        try:
+            waits_on = coro.send(None)
+        except StopIteration:
+            return
+
+
+class Dispatcher:
+    """One timer for every parked stream of an event loop: at each deadline it sends the due
+    frames of every stream due, one after the other (:meth:`Stream.dispatch`), so a frame
+    costs no task wake-up of its own (a coroutine per stream sleeping to each frame's deadline
+    did: measured, see the module doc). Streams are kept in a heap by their next deadline;
+    an entry whose stream was handed back since (its park future is done) is dropped when it
+    comes up."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._heap: list[tuple[float, int, Stream, asyncio.Future[None]]] = []
+        self._order = itertools.count()
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_at = math.inf
+
+    def park(self, stream: Stream, due: float) -> asyncio.Future[None]:
+        """Take over ``stream`` from ``due`` on; the future is done when it is handed back."""
+        fut: asyncio.Future[None] = self._loop.create_future()
+        heapq.heappush(self._heap, (due, next(self._order), stream, fut))
+        if due < self._timer_at:
+            self._arm(due)
+        return fut
+
+    def _arm(self, when: float) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer_at = when
+        self._timer = self._loop.call_at(when, self._run)
+
+    def _run(self) -> None:
+        self._timer, self._timer_at = None, math.inf
+        heap, loop = self._heap, self._loop
+        now = loop.time()
+        while heap and heap[0][0] <= now:
+            _, _, stream, fut = heapq.heappop(heap)
+            if fut.done() or stream._parked is not fut:
+                continue
+            try:
+                nxt = stream.dispatch(now)
+            except BaseException as exc:  # a bug: that stream's run() raises it, the others go on
+                stream._unpark(exc)
+                nxt = None
+            if nxt is not None:
+                heapq.heappush(heap, (nxt, next(self._order), stream, fut))
+            now = loop.time()
+        if heap:
+            self._arm(heap[0][0])
+
+
 # ---------------------------------------------------------------------------------- engine
 
 TOPUP, PREFETCH = 0, 2
@@ -609,6 +804,7 @@ class StreamEngine:
         self._limiter: anyio.CapacityLimiter | None = None
         self._admission: anyio.CapacityLimiter | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._dispatcher: Dispatcher | None = None
         self._block_s = 0.0  # running mean of a block's generation time
         self._dirty: set[Stream] = set()  # streams that asked for work since the last round
         self._urgent = False  # one of them has an empty queue
@@ -628,8 +824,15 @@ class StreamEngine:
             self._wake_urgent = asyncio.Event()
             self._limiter = anyio.CapacityLimiter(1)
             self._admission = anyio.CapacityLimiter(ADMISSION_THREADS)
+            self._dispatcher = Dispatcher(loop)
             self._pump = None
         return loop
+
+    def dispatcher(self) -> Dispatcher:
+        """The frame dispatcher of the running event loop (its streams' common-case sends)."""
+        self._bind()
+        assert self._dispatcher is not None
+        return self._dispatcher
 
     async def admit(self, fn: Callable[[], Any]) -> Any:
         """Run a stream's admission (:func:`admit_stream`: conversion, first block, first
