@@ -269,6 +269,36 @@ def quat_to_euler(q: np.ndarray, out: np.ndarray) -> None:
 
 
 @kernel
+def slow_sums(e_slow: np.ndarray, c_slow: np.ndarray, phi: np.ndarray, walk: np.ndarray, state: np.ndarray,
+              slow: np.ndarray, last_sum: np.ndarray) -> None:
+    """The K slow terms (noise.py) summed at the slow samples: ``slow`` (ms, 3) and the sum of
+    their last values before the block ``last_sum`` (3,), both zeroed by the caller; ``state``
+    (K, 3) updated in place. From the normals ``e_slow`` (ms, K, 3): ``x = phi x + c e``
+    (Gauss-Markov) or ``x = x + c e`` (walk). :func:`errors_and_noise` interpolates them
+    linearly between slow samples; the chain's node path (sim_core/chip/nodes.py) filters
+    that interpolation exactly."""
+    ms = slow.shape[0]
+    for k in range(e_slow.shape[1]):
+        for j in range(3):
+            last = state[k, j]
+            last_sum[j] += last
+            c = c_slow[k, j]
+            if walk[k]:
+                s = 0.0
+                for i in range(ms):
+                    s += e_slow[i, k, j] * c
+                    slow[i, j] += s + last
+                state[k, j] = s + last
+            else:
+                p = phi[k]
+                y = last
+                for i in range(ms):
+                    y = e_slow[i, k, j] * c + p * y
+                    slow[i, j] += y
+                state[k, j] = y
+
+
+@kernel
 def errors_and_noise(out: np.ndarray, x_true: np.ndarray, f_true: np.ndarray, stride: int,
                      m: np.ndarray, c2: np.ndarray, k1: np.ndarray, k_t: np.ndarray, b1: np.ndarray,
                      b_t: np.ndarray, g_sens: np.ndarray, dtemp: np.ndarray,
@@ -295,24 +325,7 @@ def errors_and_noise(out: np.ndarray, x_true: np.ndarray, f_true: np.ndarray, st
                 use_g = True
     slow = np.zeros((ms, 3))
     last_sum = np.zeros(3)
-    for k in range(n_terms):
-        for j in range(3):
-            last = state[k, j]
-            last_sum[j] += last
-            c = c_slow[k, j]
-            if walk[k]:
-                s = 0.0
-                for i in range(ms):
-                    s += e_slow[i, k, j] * c
-                    slow[i, j] += s + last
-                state[k, j] = s + last
-            else:
-                p = phi[k]
-                y = last
-                for i in range(ms):
-                    y = e_slow[i, k, j] * c + p * y
-                    slow[i, j] += y
-                state[k, j] = y
+    slow_sums(e_slow, c_slow, phi, walk, state, slow, last_sum)
     has_white = white.shape[0] > 0
     for i in range(n):
         src = i * stride

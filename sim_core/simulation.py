@@ -603,6 +603,76 @@ class Simulation:
             if resume is not None:
                 raise ValueError("give resume or start, not both")
             self._restore(start)
+        self.node_spacing: int | None = None  # internal gyro samples per node (the node path), or None
+        self.node_error_bound_lsb: float | None = None  # that path's error bound (ADR 0013)
+        self._plan_nodes()
+
+    @property
+    def motion_sampling(self) -> Literal["nodes", "internal"]:
+        """Where this run evaluates the motion: at nodes, the DLPF's exact response between
+        them (a chain's ``motion_sampling``, sim_core/chip/nodes.py), or on the internal grid."""
+        return "internal" if self.node_spacing is None else "nodes"
+
+    def _plan_nodes(self) -> None:
+        """Choose the node path and its spacing from the settings alone (ADR 0013), so a stream
+        and a batch of one scenario take the same one: a chain's ``motion_sampling`` "auto"
+        takes it where the chain is linear with its white noise drawn at the output samples,
+        keeps one internal sample in at least ``OUTPUT_DRAW_MIN_DECIMATION``, the motion is on
+        the fused analytic path (Euler profiles), and some spacing's error bound is at most
+        ``NODE_MAX_ERROR_LSB``; "nodes" forces it (the largest spacing within the bound, else
+        the smallest) and says why where it cannot."""
+        s = self.config.sampling
+        mode = getattr(s, "motion_sampling", "internal")
+        if mode == "internal":
+            return
+        from sim_core import derivative_bounds as db
+        from sim_core.chip import nodes
+        from sim_core.chip.chain import OUTPUT_DRAW_MIN_DECIMATION
+
+        cands = nodes.spacings(self._decim, self._ratio, self._gyro_noise.slow_decimation,
+                               self._accel_noise.slow_decimation)
+        why = None
+        if not self._fused_kinematics:
+            why = ("the motion is not Euler-angle profiles with gravity only on the compiled engine "
+                   "(trajectories, vibration, lever arms and recordings keep the internal grid)")
+        elif not s.white_noise_in_sampler:
+            why = "the chain's white noise enters at the internal rate (white_noise 'internal' or a front-end clip)"
+        elif not cands:
+            why = f"no node spacing of at least {nodes.NODE_MIN_SPACING} fits decimation {self._decim}"
+        if why is not None:
+            if mode == "nodes":
+                raise ValueError(f"motion_sampling 'nodes' is not possible here: {why}")
+            return
+        if mode == "auto" and self._decim < OUTPUT_DRAW_MIN_DECIMATION:
+            return
+        cfg = self.config
+        law = cfg.motion.attitude
+        assert isinstance(law, EulerProfileLaw)
+        t_max = abs(self._t0_s) + cfg.duration_s * 1.1 + 1.0
+        dtemp, temp_breaks = db.temperature_bounds(cfg.temperature, t_max)
+        w, f = db.euler_signal_bounds(law.heading, law.pitch, law.roll, float(-cfg.environment.g_n_m_s2[2]))
+        gt, at = self._gyro_terms, self._accel_terms
+        u_g = db.error_model_bound(w, gt.m, gt.c2, gt.k1, gt.k_t, gt.b_t, dtemp, gt.g_sens, f)
+        u_a = db.error_model_bound(f, at.m, at.c2, at.k1, at.k_t, at.b_t, dtemp)
+        chosen, bound = None, math.inf
+        for h in cands:  # largest first
+            dt = h / self._fs_fine_true
+            b = max(nodes.error_bound_lsb(float(u_g[4]), dt, s.gyro_filter, s.gyro_lsb_per_rad_s),
+                    nodes.error_bound_lsb(float(u_a[4]), dt, s.accel_filter, s.accel_lsb_per_m_s2))
+            if b <= nodes.NODE_MAX_ERROR_LSB or (mode == "nodes" and h == cands[-1]):
+                chosen, bound = h, b
+                break
+        if chosen is None:
+            return
+        self.node_spacing, self.node_error_bound_lsb = chosen, bound
+        breaks = np.concatenate([db.profile_breakpoints(p) for p in (law.heading, law.pitch, law.roll)]
+                                + [temp_breaks])
+        kb = (breaks - self._t0_s) * self._fs_fine_true / chosen  # in global node numbers
+        # interval m (nodes m .. m + 1) is computed on the internal grid when its stencil, nodes
+        # m - 1 .. m + 2, holds a breakpoint (one node of margin for the rounding of kb)
+        lo, hi = np.floor(kb) - 2, np.ceil(kb) + 1
+        order = np.argsort(lo)
+        self._node_breaks = (lo[order], hi[order])
 
     def checkpoint(self) -> Checkpoint:
         """The carried state at the next block boundary (a copy: later blocks do not change
@@ -709,37 +779,42 @@ class Simulation:
         bf = nb * d
         self.samples_computed += nb
         key = self._key_base + j
-        fine_idx = j * self._fine_block + np.arange(bf)
-        t_fine = self._t0_s + fine_idx / self._fs_fine_true
-        q_fine, omega_s, f_s = self._kinematics(t_fine)
-        a_n, v_n, p_n = self._nav
-        temp = cfg.temperature.at(t_fine)
-        dtemp = temp - self.temp0_degc
-        gyro, accel = self._sensors(key, omega_s, f_s, dtemp)
         index0 = j * self.block_samples
         g_add = a_add = None
         rec = cfg.imu.recording
         if rec is not None:
             a_add, g_add = rec.playback(self._playback_offset, index0, nb)
-        _check_finite(index0, (("q_nb", q_fine), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
-                               ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
         want = self.fields
         compiled = self.engine == "compiled"
-        if d == 1:
-            def keep(x: Array) -> Array:
-                return x
-        else:  # copies: a kept view would hold the whole internal-rate array
-            def keep(x: Array) -> Array:
-                return np.ascontiguousarray(x[::d])
-        temp_out = keep(temp)
         white = None
         if self._white_in_sampler:
             white = SamplerWhite(
                 gyro_rng=KeyedStream(block_key(_STREAM_GYRO + 1, key, self.seed)),
                 accel_rng=KeyedStream(block_key(_STREAM_ACCEL + 1, key, self.seed)),
                 gyro_sigma=self._white_sigma[0], accel_sigma=self._white_sigma[1])
-        dig, self._sampler_state = cfg.sampling.digitise(
-            self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled, white=white)
+        keep: Callable[[Array], Array]
+        if self.node_spacing is not None:
+            t_fine, q_fine, omega_s, f_s, temp_out, dig, keep = self._node_block(
+                j, bf, key, index0, g_add, a_add, white)
+        else:
+            fine_idx = j * self._fine_block + np.arange(bf)
+            t_fine = self._t0_s + fine_idx / self._fs_fine_true
+            q_fine, omega_s, f_s = self._kinematics(t_fine)
+            temp = cfg.temperature.at(t_fine)
+            dtemp = temp - self.temp0_degc
+            gyro, accel = self._sensors(key, omega_s, f_s, dtemp)
+            _check_finite(index0, (("q_nb", q_fine), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
+                                   ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
+            if d == 1:
+                def keep(x: Array) -> Array:
+                    return x
+            else:  # copies: a kept view would hold the whole internal-rate array
+                def keep(x: Array) -> Array:
+                    return np.ascontiguousarray(x[::d])
+            temp_out = keep(temp)
+            dig, self._sampler_state = cfg.sampling.digitise(
+                self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled, white=white)
+        a_n, v_n, p_n = self._nav
         self._block_index += 1
         idx = index0 + np.arange(nb)
         q = euler = None
@@ -793,6 +868,101 @@ class Simulation:
         )
         remaining = self.n_samples - index0
         return block if remaining >= nb else block.slice(0, remaining)
+
+    def _node_block(
+        self, j: int, bf: int, key: int, index0: int, g_add: Array | None, a_add: Array | None,
+        white: SamplerWhite | None,
+    ) -> tuple[Array, Array | None, Array, Array, Array, DigitalOut, Callable[[Array], Array]]:
+        """The node path's block (ADR 0013; sim_core/chip/nodes.py): the motion, temperature and
+        error model at the block's nodes (and on the internal grid in the intervals next to a
+        breakpoint), the slow terms at their own samples, and the chain's exact filtering of
+        their interpolation. Returns the node instants, attitude, true signals and the output
+        temperature, the digitised outputs, and how a node array is read at the outputs."""
+        from sim_core import kernels
+        from sim_core.chip import nodes
+
+        cfg, h, r = self.config, self.node_spacing, self._ratio
+        assert h is not None
+        n_int = bf // h
+        m0 = j * self._fine_block // h  # the block's first node, global
+        t_nodes = self._t0_s + ((m0 + np.arange(-1, n_int + 2)) * h) / self._fs_fine_true
+        want_q = bool(self.fields & {"q_nb", "euler_rad"}) or self._want_mag
+        q, w, f = self._fused(t_nodes, want_q)
+        temp = cfg.temperature.at(t_nodes)
+        vg, va = self._node_model(kernels, w, f, temp - self.temp0_degc, 1)
+        ex = self._exact_intervals(m0, n_int)
+        exact = np.full(n_int, -1, dtype=np.int64)
+        exact[ex] = np.arange(ex.shape[0])
+        xg, xa = np.empty((ex.shape[0] * h, 3)), np.empty((ex.shape[0] * (h // r), 3))
+        if ex.shape[0]:  # runs of consecutive intervals, each a uniform grid for the kinematics
+            cuts = np.flatnonzero(np.diff(ex) != 1) + 1
+            for run in np.split(ex, cuts):
+                lo = int(run[0])
+                idx = j * self._fine_block + lo * h + np.arange(run.shape[0] * h)
+                t_run = self._t0_s + idx / self._fs_fine_true
+                _, w_run, f_run = self._fused(t_run, False)
+                g_run, a_run = self._node_model(kernels, w_run, f_run,
+                                                cfg.temperature.at(t_run) - self.temp0_degc, r)
+                e0 = int(exact[lo])
+                xg[e0 * h:(e0 + run.shape[0]) * h] = g_run
+                xa[e0 * (h // r):(e0 + run.shape[0]) * (h // r)] = a_run
+        slow_g, self._gyro_state = self._slow_noise(kernels, self._gyro_noise, self._gyro_terms,
+                                                    self._gyro_state, key, bf)
+        slow_a, self._accel_state = self._slow_noise(kernels, self._accel_noise, self._accel_terms,
+                                                     self._accel_state, key, bf // r)
+        _check_finite(index0, (("q_nb", q), ("omega_true_rad_s", w), ("f_true_m_s2", f), ("temp_degc", temp),
+                               ("gyro_rad_s", vg), ("accel_m_s2", va), ("gyro_rad_s", xg), ("accel_m_s2", xa)))
+        every = self._decim // h
+
+        def keep(x: Array) -> Array:  # node m at row m + 1; outputs at every ``every``-th node
+            return np.ascontiguousarray(x[1:n_int + 1:every])
+
+        gyro = nodes.NodeSignal(v=vg, exact=exact, xe=xg, slow=slow_g[0], slow_prev=slow_g[1],
+                                slow_decimation=self._gyro_noise.slow_decimation)
+        accel = nodes.NodeSignal(v=va, exact=exact, xe=xa, slow=slow_a[0], slow_prev=slow_a[1],
+                                 slow_decimation=self._accel_noise.slow_decimation)
+        temp_out = keep(temp)
+        dig, self._sampler_state = cfg.sampling.digitise_nodes(  # type: ignore[attr-defined]
+            self._sampler_state, gyro, accel, h, g_add, a_add, temp_out, white=white,
+            compiled=self.engine == "compiled")
+        self._nav = (np.zeros((t_nodes.shape[0], 3)), None, None)
+        return t_nodes, (q if want_q else None), w, f, temp_out, dig, keep
+
+    def _node_model(self, kernels: Any, w: Array, f: Array, dtemp: Array, stride: int) -> tuple[Array, Array]:
+        """The error model without noise (kernels.errors_and_noise with no noise terms): the gyro
+        at every sample of ``w``, the accel at every ``stride``-th of ``f`` (the accel's grid)."""
+        outs = []
+        for terms, x, st in ((self._gyro_terms, w, 1), (self._accel_terms, f, stride)):
+            n = x.shape[0] // st
+            out = np.empty((n, 3))
+            t = terms
+            kernels.errors_and_noise(out, x, f, st, t.m, t.c2, t.k1, t.k_t, t.b1, t.b_t, t.g_sens, dtemp,
+                                     _NO_WHITE, t.ws, np.zeros((n, 0, 3)), _NO_SLOW, _NO_PHI, _NO_WALK,
+                                     _NO_SLOW, 1)
+            outs.append(out)
+        return outs[0], outs[1]
+
+    def _slow_noise(self, kernels: Any, noise: NoiseGenerator, terms: _SensorTerms, state: tuple[Array, ...],
+                    key: int, n: int) -> tuple[tuple[Array, Array], tuple[Array, ...]]:
+        """The slow terms' sums at the slow samples of a block of ``n`` samples and their sum
+        before it (kernels.slow_sums, the draws of the internal path), and the new state."""
+        _, slow_e = noise.draws(key, n, self.seed)
+        k_terms = slow_e.shape[1]
+        st = np.array(state, dtype=np.float64).reshape(k_terms, 3)
+        slow, last = np.zeros((n // noise.slow_decimation, 3)), np.zeros(3)
+        kernels.slow_sums(slow_e, terms.c_slow, terms.phi, terms.walk, st, slow, last)
+        return (slow, last), tuple(st[i].copy() for i in range(k_terms))
+
+    def _exact_intervals(self, m0: int, n_int: int) -> NDArray[np.int64]:
+        """The block's intervals (local, sorted) computed on the internal grid: those whose
+        stencil holds a breakpoint (:meth:`_plan_nodes`)."""
+        lo, hi = self._node_breaks
+        sel = (hi >= m0) & (lo <= m0 + n_int - 1)
+        if not np.any(sel):
+            return np.zeros(0, dtype=np.int64)
+        parts = [np.arange(max(int(a), m0), min(int(b), m0 + n_int - 1) + 1) for a, b in zip(lo[sel], hi[sel],
+                                                                                          strict=True)]
+        return (np.unique(np.concatenate(parts)) - m0).astype(np.int64)
 
     def _magnetometer(self, key: int, q_nb: Array | None, nb: int
                       ) -> tuple[Array, Array, NDArray[np.int16], NDArray[np.bool_], Array]:
@@ -909,6 +1079,9 @@ def _compiled_sensor(
 
 
 _NO_WHITE = np.zeros((0, 3))
+_NO_SLOW = np.zeros((0, 3))
+_NO_PHI = np.zeros(0)
+_NO_WALK = np.zeros(0, dtype=np.bool_)
 
 
 def run(config: SimulationConfig, *, seed: int, engine: Engine = "compiled",

@@ -40,7 +40,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_core.chip import dlpf, mpu6500_dlpf
+from sim_core.chip import dlpf, mpu6500_dlpf, nodes
+from sim_core.chip.nodes import NodeSignal
 from sim_core.chip.spec import MPU6050, ChipSpec
 from sim_core.normals import KeyedStream
 from sim_core.numerics import discrete_lyapunov
@@ -51,6 +52,11 @@ DEG = math.pi / 180.0
 G0 = 9.80665  # the chip's "g" for LSB/g: standard gravity
 MAX_CLOCK_ERROR_PPM = 50_000.0  # +/-5 %; the datasheet's +/-1 % fits well inside
 WhiteNoise = Literal["auto", "output", "internal"]
+MotionSampling = Literal["auto", "nodes", "internal"]
+"""Where the chain's deterministic input (motion, error model, temperature) is evaluated:
+``nodes`` every few internal samples with the DLPF's exact response to the cubic between them
+(sim_core/chip/nodes.py, ADR 0013), ``internal`` at every internal sample (the reference),
+``auto`` (the default) the node path where the simulation finds it within its error bound."""
 OUTPUT_DRAW_MIN_DECIMATION = 16
 """``white_noise="auto"`` draws the white noise at the output samples (ADR 0007) when the chain
 keeps one internal sample in at least this many (e.g. DLPF_CFG 0 at 100 Hz: 80), else at the
@@ -296,6 +302,7 @@ class Mpu6050Chain:
     spec: ChipSpec = MPU6050
     white_noise: WhiteNoise = "auto"
     saturation: Saturation = field(default_factory=Saturation)
+    motion_sampling: MotionSampling = "auto"
 
     def __post_init__(self) -> None:
         e = self.clock_error_ppm
@@ -303,6 +310,9 @@ class Mpu6050Chain:
             raise ValueError(f"clock_error_ppm must be within +/-{MAX_CLOCK_ERROR_PPM:g}, got {e!r}")
         if self.white_noise not in ("auto", "output", "internal"):
             raise ValueError(f"white_noise must be 'auto', 'output' or 'internal', got {self.white_noise!r}")
+        if self.motion_sampling not in ("auto", "nodes", "internal"):
+            raise ValueError(
+                f"motion_sampling must be 'auto', 'nodes' or 'internal', got {self.motion_sampling!r}")
 
     @property
     def white_noise_in_sampler(self) -> bool:
@@ -463,6 +473,37 @@ class Mpu6050Chain:
             new_state = (*filt_state, *noise_state)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
                    self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), new_state
+
+    def digitise_nodes(
+        self, state: Any, gyro: NodeSignal, accel: NodeSignal, spacing: int, gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None, temp_degc: Array, *, white: SamplerWhite | None, compiled: bool,
+    ) -> tuple[DigitalOut, Any]:
+        """:meth:`digitise` for the node path (sim_core/chip/nodes.py, ADR 0013): each sensor's
+        node signal through its filter's exact interval response, ``spacing`` internal gyro
+        samples per node (``spacing / accel_ratio`` accel samples), then the output-rate white
+        noise and the ADC as :meth:`digitise`. State: the two filters' state-space states
+        ((n, 3) each, :func:`dlpf.state_space`), then the noise states."""
+        d, r = self.decimation, self.accel_ratio
+        every = d // spacing
+        filt_state = None if state is None else state[:2]
+        outs, new_state = [], []
+        for i, (filt, sig, h) in enumerate(((self.gyro_filter, gyro, spacing), (self.accel_filter, accel, spacing // r))):
+            tables = nodes.node_tables(filt, h, sig.slow_decimation)
+            y, s = nodes.node_filter(tables, sig, every, None if filt_state is None else filt_state[i],
+                                     compiled=compiled)
+            outs.append(y)
+            new_state.append(s)
+        g, a = outs
+        out_state: Any = tuple(new_state)
+        if white is not None:
+            noise_state = None if state is None or len(state) < 4 else state[2:]
+            gn, an, noise_state = self.output_white(noise_state, white, gyro.exact.shape[0] * spacing,
+                                                    compiled=compiled)
+            g = g if gn is None else g + gn
+            a = a if an is None else a + an
+            out_state = (*new_state, *noise_state)
+        return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
+                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), out_state
 
 
 FAST_PATH_MAX_CORRELATION = 0.05

@@ -54,8 +54,79 @@ def decimated_white(z: np.ndarray, kind: np.ndarray, phi: np.ndarray, root: np.n
                 state[r, j] = s_new[r]
 
 
+@kernel
+def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarray, slow_prev: np.ndarray,
+                h: int, d: int, every: int, a: np.ndarray, b: np.ndarray, ah: np.ndarray, wn: np.ndarray,
+                ws: np.ndarray, c: np.ndarray, dd: float, ss: np.ndarray, settle: bool, state: np.ndarray,
+                out: np.ndarray) -> None:
+    """The chain's node path through one filter for one block (sim_core/chip/nodes.py):
+    per interval ``m`` either ``s <- A^h s + sum_q v[m + q] W_q + prev S_0 + cur S_1`` (the
+    cubic through nodes m - 1 .. m + 2 and the slow terms' line, exactly), or, where
+    ``exact[m] >= 0``, the interval's ``h`` samples of ``xe`` plus the slow terms one by one
+    (``s <- A s + B x``); at every ``every``-th interval start ``out = C s + D x``.
+
+    ``v`` (n + 3, 3) node values (node m at v[m + 1]); ``slow`` (n h / d, 3), ``slow_prev``
+    (3,) the slow terms' sums (interpolated as kernels.errors_and_noise does); ``wn`` (4, n_s),
+    ``ws`` (d / h, 2, n_s) the weights; ``ss`` (n_s,) the settled state per unit input, used
+    when ``settle`` (the first block); ``state`` (n_s, 3) updated in place.
+    """
+    n_int = exact.shape[0]
+    n = c.shape[0]
+    per_slow = d // h
+    s_new = np.empty(n)
+    for j in range(3):
+        if settle:
+            e0 = exact[0]
+            x0 = xe[e0 * h, j] if e0 >= 0 else v[1, j]
+            prev = slow_prev[j]
+            x0 = x0 + (prev + (slow[0, j] - prev) * (1 / d))
+            for r in range(n):
+                state[r, j] = ss[r] * x0
+        for m in range(n_int):
+            si = m // per_slow
+            qi = m - si * per_slow
+            cur = slow[si, j]
+            prev = slow_prev[j] if si == 0 else slow[si - 1, j]
+            keep = m % every == 0
+            e = exact[m]
+            if e < 0:
+                if keep:
+                    y = dd * (v[m + 1, j] + (prev + (cur - prev) * ((qi * h + 1) / d)))
+                    for r in range(n):
+                        y += c[r] * state[r, j]
+                    out[m // every, j] = y
+                for r in range(n):
+                    acc = ws[qi, 0, r] * prev + ws[qi, 1, r] * cur
+                    for q in range(4):
+                        acc += wn[q, r] * v[m + q, j]
+                    for q in range(n):
+                        acc += ah[r, q] * state[q, j]
+                    s_new[r] = acc
+                for r in range(n):
+                    state[r, j] = s_new[r]
+                continue
+            for jj in range(h):
+                x = xe[e * h + jj, j] + (prev + (cur - prev) * (((qi * h + jj) + 1) / d))
+                if jj == 0 and keep:
+                    y = dd * x
+                    for r in range(n):
+                        y += c[r] * state[r, j]
+                    out[m // every, j] = y
+                for r in range(n):
+                    acc = b[r] * x
+                    for q in range(n):
+                        acc += a[r, q] * state[q, j]
+                    s_new[r] = acc
+                for r in range(n):
+                    state[r, j] = s_new[r]
+
+
 def warm() -> None:
     """Compile (or load from the cache) the kernel on tiny inputs."""
     compile_all()
     decimated_white(np.zeros((2, 3, 3)), np.zeros(2, dtype=np.int64), np.zeros((1, 2, 2)),
                     np.zeros((1, 3, 3)), np.zeros(2), np.ones(3), np.zeros((2, 3)), np.zeros((2, 3)))
+    z2, z22 = np.zeros(2), np.zeros((2, 2))
+    node_filter(np.zeros((5, 3)), np.array([-1, 0], dtype=np.int64), np.zeros((2, 3)), np.zeros((1, 3)),
+                np.zeros(3), 2, 4, 1, z22, z2, z22, np.zeros((4, 2)), np.zeros((2, 2, 2)), z2, 0.0, z2,
+                True, np.zeros((2, 3)), np.zeros((2, 3)))

@@ -614,6 +614,13 @@ def _state_space(sos: Array) -> tuple[Array, Array, Array, float]:
     return a_ss, b_ss, c_ss, float(d_ss)
 
 
+def state_space(filt: DigitalFilter) -> tuple[Array, Array, Array, float]:
+    """State-space ``(A (n, n), B (n,), C (n,), D)`` of the whole filter, pure delays included
+    (2 states per section): ``s[i+1] = A s[i] + B x[i]``, ``y[i] = C s[i] + D x[i]``, the
+    transfer function of ``filt.sos`` (the chain's node path, sim_core/chip/nodes.py)."""
+    return _state_space(_check_filter(filt).sos)
+
+
 def noise_bandwidth_hz(filt: DigitalFilter) -> float:
     """Equivalent noise bandwidth (one-sided), Hz, normalised to the DC gain.
 
