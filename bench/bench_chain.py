@@ -6,10 +6,12 @@ error model, white + flicker + random-walk noise, a warming die):
 * floor: numpy drawing 6 standard normals per output sample;
 * gnss-ins-sim at 100 Hz (optional, ``--gnss-ins-sim PATH``: a checkout outside this repo,
   driven as bench/bench_peers.py does);
-* the chain with its white noise drawn filtered at the output samples (``white_noise="output"``,
-  the default since model 0.3.0, docs/adr/0007-output-rate-chain-noise.md) and with the
-  internal-rate white noise (``"internal"``: model 0.2.0's arithmetic, 3 normals per 8 kHz
-  sample and sensor);
+* the chain as it runs by default: the motion at nodes every 2 ms and the DLPF's exact
+  response between them (``motion_sampling="auto"``, docs/adr/0013-chain-motion-at-nodes.md),
+  white noise drawn filtered at the output samples (docs/adr/0007-output-rate-chain-noise.md);
+* the chain with the motion at every 8 kHz sample (``motion_sampling="internal"``, the
+  reference the node path is tested against), and with the internal-rate white noise too
+  (``white_noise="internal"``: model 0.2.0's arithmetic, 3 normals per 8 kHz sample and sensor);
 * the statistically equivalent fast path (noise at the output rate, motion not filtered);
 * the cost of the motion alone at 8 kHz (the fused Euler-profile kinematics kernel on one
   block's instants), the floor under any chain that filters the real motion at the
@@ -101,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
 
         cases.append(Case("gnss-ins-sim, 100 Hz", gnss_ins_sim_case(d, 100.0)))
     cases += [
-        Case("chain, white noise at the output (0.3.0)", sim(Mpu6050Chain(settings=SETTINGS), d)),
+        Case("chain, motion at nodes (the default)", sim(Mpu6050Chain(settings=SETTINGS), d)),
+        Case("chain, motion at 8 kHz, white at the output",
+             sim(Mpu6050Chain(settings=SETTINGS, motion_sampling="internal"), d)),
         Case("chain, white noise at 8 kHz (0.2.0 path)",
              sim(Mpu6050Chain(settings=SETTINGS, white_noise="internal"), d)),
         Case("fast path (motion not filtered)", sim(Mpu6050FastChain(settings=SETTINGS), d * 4)),
@@ -121,19 +125,22 @@ def main(argv: list[str] | None = None) -> int:
         r = rates[c.name]
         line = f"{c.name:44s} {statistics.median(r) / 1e3:12.1f} {ratio_text(r, floor_r):>24s}"
         print(line + (f" {ratio_text(r, gis):>24s}" if gis else ""))
-    new, old = rates[cases[-4].name], rates[cases[-3].name]
-    print(f"output-rate noise / internal-rate noise: {ratio_text(new, old)}")
+    nodes, new, old = rates[cases[-5].name], rates[cases[-4].name], rates[cases[-3].name]
+    print(f"motion at nodes / motion at 8 kHz: {ratio_text(nodes, new)}")
+    print(f"output-rate noise / internal-rate noise (both motion at 8 kHz): {ratio_text(new, old)}")
     if gis:
-        x = statistics.median([a / b for a, b in zip(new, gis, strict=True)])
+        x = statistics.median([a / b for a, b in zip(nodes, gis, strict=True)])
         cap = statistics.median([a / b for a, b in zip(rates[cases[-1].name], gis, strict=True)])
         print(f"target chain >= 20 x gnss-ins-sim: {'meets' if x >= 20 else 'BELOW'} ({x:.2f}); "
-              f"the motion alone at 8 kHz allows at most {cap:.2f}")
+              f"the motion alone at 8 kHz (the internal path's ceiling): {cap:.2f}")
 
     print(f"\nmemory, run() of {n_out} output samples (tracemalloc): bytes per output sample")
     print(f"{'case':44s} {'peak':>8s} {'held':>8s} {'block working set':>18s}")
     for name, sampling in (("ideal sampling, 100 Hz", IdealSampling(fs_hz=100.0)),
                            ("ideal sampling, 1 kHz", IdealSampling(fs_hz=1000.0)),
-                           ("chain, white noise at the output (0.3.0)", Mpu6050Chain(settings=SETTINGS)),
+                           ("chain, motion at nodes (the default)", Mpu6050Chain(settings=SETTINGS)),
+                           ("chain, motion at 8 kHz, white at the output",
+                            Mpu6050Chain(settings=SETTINGS, motion_sampling="internal")),
                            ("chain, white noise at 8 kHz (0.2.0 path)",
                             Mpu6050Chain(settings=SETTINGS, white_noise="internal"))):
         peak, held = memory_per_sample(sampling, n_out)

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any, Literal
 
 import numpy as np
@@ -705,6 +705,22 @@ def decimated_white_reference(z: Array, kind: NDArray[np.int64], phi: Array, roo
     return y, after[-1].copy()
 
 
+@lru_cache(maxsize=64)
+def _white_plan(filt: dlpf.DigitalFilter, keep: bytes, n_internal: int
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], Array, Array]:
+    """The events of a block's kept samples (``keep``: the int64 array's bytes) and their gap
+    models: ``(inverse, kind, phi, root)`` (:func:`white_events`, :func:`white_gap_model_of`).
+    Cached: every full block of a run has the same kept samples (it was ~40 % of a node-path
+    block's time, measured, ADR 0013)."""
+    inverse, gaps = white_events(np.frombuffer(keep, dtype=np.int64), n_internal)
+    classes, kind = np.unique(gaps, return_inverse=True)
+    models = [white_gap_model_of(filt, int(g)) for g in classes]
+    out = (inverse, kind.astype(np.int64), np.stack([m[0] for m in models]), np.stack([m[1] for m in models]))
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
 def decimated_white(
     dlpf_cfg: int, sensor: dlpf.Sensor, keep: NDArray[np.int64], n_internal: int, sigma: Array,
     state: Array | None, rng: np.random.Generator | KeyedStream, *, compiled: bool,
@@ -729,18 +745,14 @@ def decimated_white_of(
     n = a.shape[0]
     if state is None:
         state = (p_root @ rng.standard_normal((n, 3))) * sigma
-    inverse, gaps = white_events(keep, n_internal)
-    classes, kind = np.unique(gaps, return_inverse=True)
-    models = [white_gap_model_of(filt, int(g)) for g in classes]
-    phi = np.stack([m[0] for m in models])
-    root = np.stack([m[1] for m in models])
-    kind = kind.astype(np.int64)
-    z = rng.standard_normal((gaps.shape[0], n + 1, 3))
+    keep = np.ascontiguousarray(keep, dtype=np.int64)
+    inverse, kind, phi, root = _white_plan(filt, keep.tobytes(), n_internal)
+    z = rng.standard_normal((kind.shape[0], n + 1, 3))
     if compiled:
         from sim_core.chip import chain_kernels
 
         s = np.array(state, dtype=np.float64)  # a copy: the kernel updates it in place
-        y = np.empty((gaps.shape[0], 3))
+        y = np.empty((kind.shape[0], 3))
         chain_kernels.decimated_white(z, kind, phi, root, c, sigma, s, y)
     else:
         y, s = decimated_white_reference(z, kind, phi, root, c, sigma, np.asarray(state, dtype=np.float64))

@@ -73,40 +73,49 @@ def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarr
     n_int = exact.shape[0]
     n = c.shape[0]
     per_slow = d // h
-    s_new = np.empty(n)
-    for j in range(3):
-        if settle:
-            e0 = exact[0]
+    s_new = np.empty((n, 3))
+    prev = np.empty(3)
+    cur = np.empty(3)
+    if settle:
+        e0 = exact[0]
+        for j in range(3):
             x0 = xe[e0 * h, j] if e0 >= 0 else v[1, j]
-            prev = slow_prev[j]
-            x0 = x0 + (prev + (slow[0, j] - prev) * (1 / d))
+            x0 = x0 + (slow_prev[j] + (slow[0, j] - slow_prev[j]) * (1 / d))
             for r in range(n):
                 state[r, j] = ss[r] * x0
-        for m in range(n_int):
-            si = m // per_slow
-            qi = m - si * per_slow
-            cur = slow[si, j]
-            prev = slow_prev[j] if si == 0 else slow[si - 1, j]
-            keep = m % every == 0
-            e = exact[m]
-            if e < 0:
-                if keep:
-                    y = dd * (v[m + 1, j] + (prev + (cur - prev) * ((qi * h + 1) / d)))
+    for m in range(n_int):
+        si = m // per_slow
+        qi = m - si * per_slow
+        for j in range(3):
+            cur[j] = slow[si, j]
+            prev[j] = slow_prev[j] if si == 0 else slow[si - 1, j]
+        keep = m % every == 0
+        e = exact[m]
+        if e < 0:
+            if keep:
+                f0 = (qi * h + 1) / d
+                for j in range(3):
+                    y = dd * (v[m + 1, j] + (prev[j] + (cur[j] - prev[j]) * f0))
                     for r in range(n):
                         y += c[r] * state[r, j]
                     out[m // every, j] = y
-                for r in range(n):
-                    acc = ws[qi, 0, r] * prev + ws[qi, 1, r] * cur
-                    for q in range(4):
-                        acc += wn[q, r] * v[m + q, j]
+            for r in range(n):
+                w0, w1, w2, w3 = wn[0, r], wn[1, r], wn[2, r], wn[3, r]
+                p0, p1 = ws[qi, 0, r], ws[qi, 1, r]
+                for j in range(3):
+                    acc = (p0 * prev[j] + p1 * cur[j] + w0 * v[m, j] + w1 * v[m + 1, j] + w2 * v[m + 2, j]
+                           + w3 * v[m + 3, j])
                     for q in range(n):
                         acc += ah[r, q] * state[q, j]
-                    s_new[r] = acc
-                for r in range(n):
-                    state[r, j] = s_new[r]
-                continue
-            for jj in range(h):
-                x = xe[e * h + jj, j] + (prev + (cur - prev) * (((qi * h + jj) + 1) / d))
+                    s_new[r, j] = acc
+            for r in range(n):
+                for j in range(3):
+                    state[r, j] = s_new[r, j]
+            continue
+        for jj in range(h):
+            fr = ((qi * h + jj) + 1) / d
+            for j in range(3):
+                x = xe[e * h + jj, j] + (prev[j] + (cur[j] - prev[j]) * fr)
                 if jj == 0 and keep:
                     y = dd * x
                     for r in range(n):
@@ -116,9 +125,9 @@ def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarr
                     acc = b[r] * x
                     for q in range(n):
                         acc += a[r, q] * state[q, j]
-                    s_new[r] = acc
+                    s_new[r, j] = acc
                 for r in range(n):
-                    state[r, j] = s_new[r]
+                    state[r, j] = s_new[r, j]
 
 
 def warm() -> None:

@@ -75,12 +75,27 @@ class NodeTables:
     ss: Array
 
 
+def _live_states(a: Array, b: Array, c: Array, dd: float) -> tuple[Array, Array, Array, float]:
+    """The state space without the states that stay 0 (a zero row of ``A`` and of ``B``: the
+    second state of a one-sample delay section or of a first-order one), which starts at 0 and
+    never moves: the same filter with fewer products per interval (gyro DLPF_CFG 0: 3 of 4)."""
+    live = np.ones(a.shape[0], dtype=bool)
+    changed = True
+    while changed:  # per state (<= 8), not per sample
+        changed = False
+        for i in np.flatnonzero(live):
+            if b[i] == 0.0 and not np.any(a[i, live]):
+                live[i] = False
+                changed = True
+    return a[np.ix_(live, live)].copy(), b[live].copy(), c[live].copy(), dd
+
+
 @cache
 def node_tables(filt: dlpf.DigitalFilter, h: int, d: int) -> NodeTables:
     """:class:`NodeTables` of ``filt`` (a cached design: the cache keys on the object)."""
     if h < 1 or d % h:
         raise ValueError(f"the node spacing must divide the slow decimation, got h={h}, d={d}")
-    a, b, c, dd = dlpf.state_space(filt)
+    a, b, c, dd = _live_states(*dlpf.state_space(filt))
     n = a.shape[0]
     g = np.empty((h, n))
     ab = b.copy()
