@@ -629,8 +629,7 @@ class Simulation:
         from sim_core.chip import nodes
         from sim_core.chip.chain import OUTPUT_DRAW_MIN_DECIMATION
 
-        cands = nodes.spacings(self._decim, self._ratio, self._gyro_noise.slow_decimation,
-                               self._accel_noise.slow_decimation)
+        cands = nodes.spacings(self._decim, self._ratio)
         why = None
         if not self._fused_kinematics:
             why = ("the motion is not Euler-angle profiles with gravity only on the compiled engine "

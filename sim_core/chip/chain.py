@@ -482,15 +482,13 @@ class Mpu6050Chain:
         node signal through its filter's exact interval response, ``spacing`` internal gyro
         samples per node (``spacing / accel_ratio`` accel samples), then the output-rate white
         noise and the ADC as :meth:`digitise`. State: the two filters' state-space states
-        ((n, 3) each, :func:`dlpf.state_space`), then the noise states."""
+        (:func:`nodes.node_filter`'s pairs), then the noise states."""
         d, r = self.decimation, self.accel_ratio
-        every = d // spacing
         filt_state = None if state is None else state[:2]
-        outs, new_state = [], []
-        for i, (filt, sig, h) in enumerate(((self.gyro_filter, gyro, spacing), (self.accel_filter, accel, spacing // r))):
-            tables = nodes.node_tables(filt, h, sig.slow_decimation)
-            y, s = nodes.node_filter(tables, sig, every, None if filt_state is None else filt_state[i],
-                                     compiled=compiled)
+        outs: list[Array] = []
+        new_state: list[Any] = []
+        for i, (filt, sig, k) in enumerate(((self.gyro_filter, gyro, 1), (self.accel_filter, accel, r))):
+            y, s = nodes.node_filter(filt, sig, spacing // k, d // k, None if filt_state is None else filt_state[i])
             outs.append(y)
             new_state.append(s)
         g, a = outs

@@ -55,56 +55,35 @@ def decimated_white(z: np.ndarray, kind: np.ndarray, phi: np.ndarray, root: np.n
 
 
 @kernel
-def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarray, slow_prev: np.ndarray,
-                h: int, d: int, every: int, a: np.ndarray, b: np.ndarray, ah: np.ndarray, wn: np.ndarray,
-                ws: np.ndarray, c: np.ndarray, dd: float, ss: np.ndarray, settle: bool, state: np.ndarray,
+def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, h: int, every: int, a: np.ndarray,
+                b: np.ndarray, c: np.ndarray, dd: float, ah: np.ndarray, wn: np.ndarray, state: np.ndarray,
                 out: np.ndarray) -> None:
-    """The chain's node path through one filter for one block (sim_core/chip/nodes.py):
-    per interval ``m`` either ``s <- A^h s + sum_q v[m + q] W_q + prev S_0 + cur S_1`` (the
-    cubic through nodes m - 1 .. m + 2 and the slow terms' line, exactly), or, where
-    ``exact[m] >= 0``, the interval's ``h`` samples of ``xe`` plus the slow terms one by one
+    """The deterministic part of the chain's node path through one filter for one block
+    (sim_core/chip/nodes.py): per interval ``m`` of ``h`` samples either
+    ``s <- A^h s + sum_q v[m + q] W_q`` (the cubic through nodes m - 1 .. m + 2, exactly), or,
+    where ``exact[m] >= 0``, the interval's samples ``xe[exact[m] h:][:h]`` one by one
     (``s <- A s + B x``); at every ``every``-th interval start ``out = C s + D x``.
 
-    ``v`` (n + 3, 3) node values (node m at v[m + 1]); ``slow`` (n h / d, 3), ``slow_prev``
-    (3,) the slow terms' sums (interpolated as kernels.errors_and_noise does); ``wn`` (4, n_s),
-    ``ws`` (d / h, 2, n_s) the weights; ``ss`` (n_s,) the settled state per unit input, used
-    when ``settle`` (the first block); ``state`` (n_s, 3) updated in place.
+    ``v`` (n + 3, 3) node values (node m at v[m + 1]); ``wn`` (4, n_s) the node weights;
+    ``state`` (n_s, 3) updated in place.
     """
     n_int = exact.shape[0]
     n = c.shape[0]
-    per_slow = d // h
     s_new = np.empty((n, 3))
-    prev = np.empty(3)
-    cur = np.empty(3)
-    if settle:
-        e0 = exact[0]
-        for j in range(3):
-            x0 = xe[e0 * h, j] if e0 >= 0 else v[1, j]
-            x0 = x0 + (slow_prev[j] + (slow[0, j] - slow_prev[j]) * (1 / d))
-            for r in range(n):
-                state[r, j] = ss[r] * x0
     for m in range(n_int):
-        si = m // per_slow
-        qi = m - si * per_slow
-        for j in range(3):
-            cur[j] = slow[si, j]
-            prev[j] = slow_prev[j] if si == 0 else slow[si - 1, j]
         keep = m % every == 0
         e = exact[m]
         if e < 0:
             if keep:
-                f0 = (qi * h + 1) / d
                 for j in range(3):
-                    y = dd * (v[m + 1, j] + (prev[j] + (cur[j] - prev[j]) * f0))
+                    y = dd * v[m + 1, j]
                     for r in range(n):
                         y += c[r] * state[r, j]
                     out[m // every, j] = y
             for r in range(n):
                 w0, w1, w2, w3 = wn[0, r], wn[1, r], wn[2, r], wn[3, r]
-                p0, p1 = ws[qi, 0, r], ws[qi, 1, r]
                 for j in range(3):
-                    acc = (p0 * prev[j] + p1 * cur[j] + w0 * v[m, j] + w1 * v[m + 1, j] + w2 * v[m + 2, j]
-                           + w3 * v[m + 3, j])
+                    acc = w0 * v[m, j] + w1 * v[m + 1, j] + w2 * v[m + 2, j] + w3 * v[m + 3, j]
                     for q in range(n):
                         acc += ah[r, q] * state[q, j]
                     s_new[r, j] = acc
@@ -113,9 +92,8 @@ def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarr
                     state[r, j] = s_new[r, j]
             continue
         for jj in range(h):
-            fr = ((qi * h + jj) + 1) / d
             for j in range(3):
-                x = xe[e * h + jj, j] + (prev[j] + (cur[j] - prev[j]) * fr)
+                x = xe[e * h + jj, j]
                 if jj == 0 and keep:
                     y = dd * x
                     for r in range(n):
@@ -130,12 +108,71 @@ def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, slow: np.ndarr
                     state[r, j] = s_new[r, j]
 
 
+@kernel
+def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: np.ndarray, dd: float,
+                ad: np.ndarray, w_prev: np.ndarray, w_cur: np.ndarray, apow: np.ndarray, p_prev: np.ndarray,
+                p_cur: np.ndarray, state: np.ndarray, out: np.ndarray) -> None:
+    """The slow noise terms of the chain's node path through one filter, added into ``out``
+    (B, 3): their linear interpolation between slow samples (``prev + (cur - prev)
+    (i mod d + 1) / d``, as kernels.errors_and_noise) is a line on each slow interval of ``d``
+    samples, so ``s <- A^d s + prev S_0 + cur S_1`` exactly; an output at sample ``k step``,
+    ``o`` samples into its slow interval, is ``C (A^o s + prev P_0[o] + cur P_1[o]) + D x``.
+
+    ``slow`` (ms, 3), ``slow_prev`` (3,): the slow sums (kernels.slow_sums); ``apow`` (d, n, n)
+    ``A^o``, ``p_prev``, ``p_cur`` (d, n); ``state`` (n, 3) updated in place.
+    """
+    n = c.shape[0]
+    ms = slow.shape[0]
+    s_new = np.empty((n, 3))
+    prev = np.empty(3)
+    done = 0  # slow intervals the state has passed
+    for k in range(out.shape[0]):
+        i = k * step
+        si = i // d
+        while done < si:
+            for j in range(3):
+                pv = slow_prev[j] if done == 0 else slow[done - 1, j]
+                cu = slow[done, j]
+                for r in range(n):
+                    acc = w_prev[r] * pv + w_cur[r] * cu
+                    for q in range(n):
+                        acc += ad[r, q] * state[q, j]
+                    s_new[r, j] = acc
+                for r in range(n):
+                    state[r, j] = s_new[r, j]
+            done += 1
+        o = i - si * d
+        fr = (o + 1) / d
+        for j in range(3):
+            pv = slow_prev[j] if si == 0 else slow[si - 1, j]
+            cu = slow[si, j]
+            y = dd * (pv + (cu - pv) * fr)
+            for r in range(n):
+                acc = p_prev[o, r] * pv + p_cur[o, r] * cu
+                for q in range(n):
+                    acc += apow[o, r, q] * state[q, j]
+                y += c[r] * acc
+            out[k, j] += y
+    for si in range(done, ms):
+        for j in range(3):
+            pv = slow_prev[j] if si == 0 else slow[si - 1, j]
+            cu = slow[si, j]
+            for r in range(n):
+                acc = w_prev[r] * pv + w_cur[r] * cu
+                for q in range(n):
+                    acc += ad[r, q] * state[q, j]
+                s_new[r, j] = acc
+            for r in range(n):
+                state[r, j] = s_new[r, j]
+
+
 def warm() -> None:
     """Compile (or load from the cache) the kernel on tiny inputs."""
     compile_all()
     decimated_white(np.zeros((2, 3, 3)), np.zeros(2, dtype=np.int64), np.zeros((1, 2, 2)),
                     np.zeros((1, 3, 3)), np.zeros(2), np.ones(3), np.zeros((2, 3)), np.zeros((2, 3)))
     z2, z22 = np.zeros(2), np.zeros((2, 2))
-    node_filter(np.zeros((5, 3)), np.array([-1, 0], dtype=np.int64), np.zeros((2, 3)), np.zeros((1, 3)),
-                np.zeros(3), 2, 4, 1, z22, z2, z22, np.zeros((4, 2)), np.zeros((2, 2, 2)), z2, 0.0, z2,
-                True, np.zeros((2, 3)), np.zeros((2, 3)))
+    node_filter(np.zeros((5, 3)), np.array([-1, 0], dtype=np.int64), np.zeros((2, 3)), 2, 1, z22, z2, z2,
+                0.0, z22, np.zeros((4, 2)), np.zeros((2, 3)), np.zeros((2, 3)))
+    slow_filter(np.zeros((2, 3)), np.zeros(3), 2, 1, z2, 0.0, z22, z2, z2, np.zeros((2, 2, 2)), z22, z22,
+                np.zeros((2, 3)), np.zeros((4, 3)))

@@ -8,17 +8,18 @@ for interval ``m`` (internal samples ``m h .. m h + h - 1``, ``u = j / h``):
 
     x[m h + j] = sum_q l_q(j / h) v[m - 1 + q],   l_q the Lagrange basis on nodes -1, 0, 1, 2
 
-plus the slow noise terms, which the simulation already draws every ``d`` internal samples
-and interpolates linearly (``prev + (cur - prev) (i mod d + 1) / d``): with ``h`` dividing
-``d`` that is a line in ``j`` on each interval, taken exactly. The DLPF is LTI on the
+and the slow noise terms, which the simulation already draws every ``d`` internal samples
+and interpolates linearly (``prev + (cur - prev) (i mod d + 1) / d``), a line on each slow
+interval, go through the filter on their own (it is linear), exactly. The DLPF is LTI on the
 internal grid, state space ``(A, B, C, D)`` (:func:`dlpf.state_space`, delays included), so
-over one interval, exactly for such an input,
+over one interval, exactly for such inputs,
 
-    s <- A^h s + sum_q v[m - 1 + q] W_q + prev S_0(m) + cur S_1(m),
-    W_q = sum_j A^(h-1-j) B l_q(j / h),   S_1 = sum_j A^(h-1-j) B (q h + j + 1) / d,   S_0 = G - S_1
+    deterministic:  s <- A^h s + sum_q v[m - 1 + q] W_q,      W_q = sum_j A^(h-1-j) B l_q(j / h)
+    slow terms:     s <- A^d s + prev S_0 + cur S_1,          S_1 = sum_j A^(d-1-j) B (j + 1) / d
 
-(``G = sum_j A^(h-1-j) B``, ``q`` the interval's place in its slow sample), and an output at
-``m h`` (``h`` divides the decimation) is ``C s + D x[m h]``. The nodes are a pure function
+(``S_0 = sum_j A^(d-1-j) B - S_1``); an output at ``m h`` (``h`` divides the decimation) is
+``C s + D x[m h]`` of the deterministic state plus the slow state advanced into its slow
+interval (``A^o``, partial sums). The nodes are a pure function
 of time (no state): the cubic's look-ahead nodes are evaluated past the block's end. An
 interval whose stencil ``[t_{m-1}, t_{m+2}]`` holds a breakpoint (a profile's segment start,
 a temperature table's knee, ...; sim_core/derivative_bounds.py) is computed on the internal
@@ -56,23 +57,35 @@ def lagrange(u: Array) -> Array:
 
 @dataclass(frozen=True, eq=False)
 class NodeTables:
-    """One filter's node-path constants for spacing ``h`` (samples of the filter's own grid)
-    and slow decimation ``d`` (module docstring): ``a, b, c, dd`` the state space, ``ah``
-    ``A^h``, ``g`` (h, n) ``A^(h-1-j) B``, ``wn`` (4, n) the node weights, ``ws`` (d / h, 2, n)
-    the slow weights (prev, cur) per place in the slow sample, ``ss`` (n,) the settled state
-    per unit of a constant input, ``(I - A)^-1 B``."""
+    """One filter's node-path constants for node spacing ``h`` (samples of the filter's own
+    grid): ``a, b, c, dd`` the state space (live states only), ``ah`` ``A^h``, ``wn`` (4, n)
+    the node weights ``W_q``, ``ss`` (n,) the settled state per unit of a constant input,
+    ``(I - A)^-1 B``."""
 
     h: int
-    d: int
     a: Array
     b: Array
     c: Array
     dd: float
     ah: Array
-    g: Array
     wn: Array
-    ws: Array
     ss: Array
+
+
+@dataclass(frozen=True, eq=False)
+class SlowTables:
+    """One filter's constants for the slow terms' line over slow intervals of ``d`` samples:
+    ``ad`` ``A^d``, ``w_prev``, ``w_cur`` (n,) ``S_0``, ``S_1`` of a whole interval, and for a
+    read ``o`` samples into one (o = 0 .. d - 1) ``apow`` (d, n, n) ``A^o`` and ``p_prev``,
+    ``p_cur`` (d, n) the partial sums."""
+
+    d: int
+    ad: Array
+    w_prev: Array
+    w_cur: Array
+    apow: Array
+    p_prev: Array
+    p_cur: Array
 
 
 def _live_states(a: Array, b: Array, c: Array, dd: float) -> tuple[Array, Array, Array, float]:
@@ -90,27 +103,46 @@ def _live_states(a: Array, b: Array, c: Array, dd: float) -> tuple[Array, Array,
     return a[np.ix_(live, live)].copy(), b[live].copy(), c[live].copy(), dd
 
 
-@cache
-def node_tables(filt: dlpf.DigitalFilter, h: int, d: int) -> NodeTables:
-    """:class:`NodeTables` of ``filt`` (a cached design: the cache keys on the object)."""
-    if h < 1 or d % h:
-        raise ValueError(f"the node spacing must divide the slow decimation, got h={h}, d={d}")
-    a, b, c, dd = _live_states(*dlpf.state_space(filt))
-    n = a.shape[0]
-    g = np.empty((h, n))
+def _impulse_to_state(a: Array, b: Array, n: int) -> Array:
+    """``g[j] = A^(n-1-j) B`` (n, n_s): how input sample ``j`` of ``n`` reaches the state after them."""
+    g = np.empty((n, a.shape[0]))
     ab = b.copy()
-    for j in range(h - 1, -1, -1):  # per sample of one interval, once per (filter, h): cached
+    for j in range(n - 1, -1, -1):  # per sample of one interval, once per (filter, n): cached
         g[j] = ab
         ab = a @ ab
-    wn = lagrange(np.arange(h) / h) @ g
-    ws = np.empty((d // h, 2, n))
-    total = g.sum(axis=0)
-    for q in range(d // h):
-        w1 = ((q * h + np.arange(h) + 1) / d) @ g
-        ws[q, 0], ws[q, 1] = total - w1, w1
-    ss = np.linalg.solve(np.eye(n) - a, b)
-    return NodeTables(h=h, d=d, a=a, b=b, c=c, dd=dd, ah=np.linalg.matrix_power(a, h), g=g, wn=wn,
-                      ws=ws, ss=ss)
+    return g
+
+
+@cache
+def node_tables(filt: dlpf.DigitalFilter, h: int) -> NodeTables:
+    """:class:`NodeTables` of ``filt`` (a cached design: the cache keys on the object)."""
+    if h < 1:
+        raise ValueError(f"the node spacing must be >= 1, got {h}")
+    a, b, c, dd = _live_states(*dlpf.state_space(filt))
+    g = _impulse_to_state(a, b, h)
+    ss = np.linalg.solve(np.eye(a.shape[0]) - a, b)
+    return NodeTables(h=h, a=a, b=b, c=c, dd=dd, ah=np.linalg.matrix_power(a, h), wn=lagrange(np.arange(h) / h) @ g,
+                      ss=ss)
+
+
+@cache
+def slow_tables(filt: dlpf.DigitalFilter, d: int) -> SlowTables:
+    """:class:`SlowTables` of ``filt`` for slow intervals of ``d`` samples."""
+    t = node_tables(filt, 1)
+    a, b = t.a, t.b
+    n = a.shape[0]
+    frac = (np.arange(d) + 1) / d  # the line's weight on ``cur`` at each sample of the interval
+    g = _impulse_to_state(a, b, d)
+    w_cur = frac @ g
+    apow = np.empty((d, n, n))
+    p_prev, p_cur = np.zeros((d, n)), np.zeros((d, n))
+    apow[0] = np.eye(n)
+    for o in range(1, d):  # the partial sums up to o samples in: P(o) = A P(o - 1) + B x[o - 1]
+        apow[o] = a @ apow[o - 1]
+        p_cur[o] = a @ p_cur[o - 1] + b * frac[o - 1]
+        p_prev[o] = a @ p_prev[o - 1] + b * (1.0 - frac[o - 1])
+    return SlowTables(d=d, ad=np.linalg.matrix_power(a, d), w_prev=g.sum(axis=0) - w_cur, w_cur=w_cur,
+                      apow=apow, p_prev=p_prev, p_cur=p_cur)
 
 
 @cache
@@ -123,16 +155,16 @@ def impulse_l1(filt: dlpf.DigitalFilter) -> float:
     return float(np.abs(y[:, 0]).sum())
 
 
-def spacings(decimation: int, accel_ratio: int, slow_gyro: int, slow_accel: int) -> list[int]:
+def spacings(decimation: int, accel_ratio: int) -> list[int]:
     """Node spacings (internal gyro samples), largest first, that fit the grids: ``h`` divides
-    the decimation and the gyro's slow decimation, and ``h / accel_ratio`` (the accel's
-    spacing, the same instants) is whole and divides the accel's; at least
+    the decimation (the outputs are nodes) and is a multiple of ``accel_ratio`` (the accel's
+    nodes are the same instants, ``h / accel_ratio`` accel samples apart); at least
     :data:`NODE_MIN_SPACING`."""
     r = accel_ratio
     if decimation % r:
         return []
     return [h for h in range(decimation, NODE_MIN_SPACING - 1, -1)
-            if decimation % h == 0 and h % r == 0 and slow_gyro % h == 0 and slow_accel % (h // r) == 0]
+            if decimation % h == 0 and h % r == 0]
 
 
 def error_bound_lsb(fourth_derivative: float, spacing_s: float, filt: dlpf.DigitalFilter,
@@ -163,53 +195,57 @@ class NodeSignal:
     slow_decimation: int
 
 
-def node_filter(tables: NodeTables, sig: NodeSignal, every: int, state: Array | None, *,
-                compiled: bool) -> tuple[Array, Array]:
-    """The filter's output at every ``every``-th interval start (n / every, 3) and its state
-    (n, 3) after the block; ``state`` None: settled on the block's first input (as the
-    internal path's filter starts). ``compiled``: the kernel (sim_core/chip/chain_kernels.py),
-    else :func:`node_filter_reference`."""
+def node_filter(filt: dlpf.DigitalFilter, sig: NodeSignal, h: int, step: int, state: tuple[Array, Array] | None,
+                ) -> tuple[Array, tuple[Array, Array]]:
+    """The filter's output at every ``step``-th sample of the block (``n h / step``, 3), and
+    its state after the block: (deterministic part, slow part), (n_s, 3) each, whose sum is
+    the filter's state (it is linear). ``h``: the node spacing (samples of the filter's grid);
+    ``state`` None: the first block, settled on its first input (as the internal path's
+    filter starts). The kernels of sim_core/chip/chain_kernels.py (interpreted in a short
+    run, ADR 0004); :func:`node_filter_reference` states a whole run in numpy."""
+    from sim_core.chip import chain_kernels
+
+    t, st = node_tables(filt, h), slow_tables(filt, sig.slow_decimation)
     n_int = sig.exact.shape[0]
-    if compiled:
-        from sim_core.chip import chain_kernels
+    every = step // h
+    if state is None:  # settled: the constant first input splits linearly into its two parts
+        e0 = int(sig.exact[0])
+        x_det = sig.xe[e0 * h] if e0 >= 0 else sig.v[1]
+        x_slow = sig.slow_prev + (sig.slow[0] - sig.slow_prev) * (1 / sig.slow_decimation)
+        sd, sw = np.outer(t.ss, x_det), np.outer(t.ss, x_slow)
+    else:
+        sd, sw = np.array(state[0], dtype=np.float64), np.array(state[1], dtype=np.float64)
+    out = np.empty((n_int // every, 3))
+    chain_kernels.node_filter(sig.v, sig.exact, sig.xe, h, every, t.a, t.b, t.c, t.dd, t.ah, t.wn, sd, out)
+    chain_kernels.slow_filter(sig.slow, sig.slow_prev, st.d, step, t.c, t.dd, st.ad, st.w_prev, st.w_cur,
+                              st.apow, st.p_prev, st.p_cur, sw, out)
+    return out, (sd, sw)
 
-        t = tables
-        s = np.zeros((t.a.shape[0], 3)) if state is None else np.array(state, dtype=np.float64)
-        out = np.empty((n_int // every, 3))
-        chain_kernels.node_filter(sig.v, sig.exact, sig.xe, sig.slow, sig.slow_prev, t.h, t.d, every,
-                                  t.a, t.b, t.ah, t.wn, t.ws, t.c, t.dd, t.ss, state is None, s, out)
-        return out, s
-    return node_filter_reference(tables, sig, every, state)
 
-
-def node_filter_reference(tables: NodeTables, sig: NodeSignal, every: int,
-                          state: Array | None) -> tuple[Array, Array]:
-    """The numpy statement of the kernel: the input written out on the internal grid (the
-    cubic at every sample, or the exact samples, plus the slow terms' interpolation), then
-    each interval's state increment ``sum_j A^(h-1-j) B x[m h + j]`` sample by sample
-    (``tables.g``), so it checks the kernel's precomputed weights."""
-    t = tables
-    h, d = t.h, t.d
+def node_input(sig: NodeSignal, h: int) -> Array:
+    """The filter input the node path stands for, written out on the internal grid (n h, 3):
+    the cubic through the nodes at every sample (or the exact samples), plus the slow terms'
+    interpolation (kernels.errors_and_noise's)."""
     n_int = sig.exact.shape[0]
-    j = np.arange(h)
-    basis = lagrange(j / h)  # (4, h)
+    basis = lagrange(np.arange(h) / h)  # (4, h)
     stencil = sig.v[np.arange(n_int)[:, None] + np.arange(4)[None, :]]  # (n, 4, 3)
     x = np.einsum("qj,mqa->mja", basis, stencil)  # (n, h, 3)
     ex = sig.exact >= 0
     if np.any(ex):
         x[ex] = sig.xe.reshape(-1, h, 3)[sig.exact[ex]]
+    d = sig.slow_decimation
     i = np.arange(n_int * h)
     s_idx = i // d
     cur = sig.slow[s_idx]
     prev = np.where((s_idx == 0)[:, None], sig.slow_prev[None, :], sig.slow[np.maximum(s_idx - 1, 0)])
     frac = ((i - s_idx * d) + 1) / d
-    x = x.reshape(-1, 3) + (prev + (cur - prev) * frac[:, None])
-    xi = x.reshape(n_int, h, 3)
-    inc = np.einsum("jr,mja->mra", t.g, xi)  # (n, n_state, 3)
-    s = np.outer(t.ss, x[0]) if state is None else np.array(state, dtype=np.float64)
-    out = np.empty((n_int // every, 3))
-    for m in range(n_int):  # per interval (h samples each), the recursion's order
-        if m % every == 0:
-            out[m // every] = t.c @ s + t.dd * xi[m, 0]
-        s = t.ah @ s + inc[m]
-    return out, s
+    return x.reshape(-1, 3) + (prev + (cur - prev) * frac[:, None])
+
+
+def node_filter_reference(filt: dlpf.DigitalFilter, sig: NodeSignal, h: int, step: int) -> Array:
+    """The numpy statement of a whole run of :func:`node_filter` (one signal covering it): the
+    input written out (:func:`node_input`) through the internal path's own filter
+    (``dlpf.filter_step``, settled on the first sample), every ``step``-th sample kept."""
+    x = node_input(sig, h)
+    y, _ = dlpf.filter_step(filt, dlpf.filter_steady_state(filt, x[0]), x)
+    return y[::step]
