@@ -148,11 +148,21 @@ def slow_tables(filt: dlpf.DigitalFilter, d: int) -> SlowTables:
 @cache
 def impulse_l1(filt: dlpf.DigitalFilter) -> float:
     """``sum |h[n]|`` of the filter's impulse response: the most an input error of 1 can move
-    its output (16 384 samples: the slowest MPU-6050 pole, radius 0.996, decays to 1e-28)."""
-    x = np.zeros((16384, 3))
-    x[0] = 1.0
-    y, _ = dlpf.filter_step(filt, np.zeros(filt.state_shape), x)
-    return float(np.abs(y[:, 0]).sum())
+    its output. From the state space (``h[0] = D``, ``h[k] = C A^(k-1) B``), 16 384 samples
+    (the slowest MPU-6050 pole, radius 0.996, decays to 1e-28) in 128 chunks of 128, numpy
+    only: no scipy.signal import on a run's start-up (ADR 0004)."""
+    a, b, c, dd = dlpf.state_space(filt)
+    chunk = np.empty((a.shape[0], 128))
+    ab = b.copy()
+    for k in range(128):  # A^k B, k < 128
+        chunk[:, k] = ab
+        ab = a @ ab
+    step = np.linalg.matrix_power(a, 128)
+    total = abs(dd)
+    for _ in range(128):  # per chunk of 128 samples
+        total += float(np.abs(c @ chunk).sum())
+        chunk = step @ chunk
+    return total
 
 
 def spacings(decimation: int, accel_ratio: int) -> list[int]:
