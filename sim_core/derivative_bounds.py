@@ -82,7 +82,8 @@ def profile_breakpoints(profile: Profile) -> Array:
     return np.array(pts, dtype=np.float64)
 
 
-def euler_signal_bounds(heading: Profile, pitch: Profile, roll: Profile, g_m_s2: float) -> tuple[Array, Array]:
+def euler_signal_bounds(heading: Profile, pitch: Profile, roll: Profile,
+                        g_m_s2: float) -> tuple[Array, Array]:
     """Bound vectors (ORDER + 1,) of the body rate (rad/s) and of the specific force of gravity
     (m/s^2) of an Euler-profile motion, per axis (kernels._rates_and_gravity):
 
@@ -113,7 +114,8 @@ def temperature_bounds(temp: TemperatureProfile, t_max_s: float) -> tuple[Array,
         z[0], z[1] = span, r
         return z, pts
     if isinstance(temp, WarmupTemperature):  # rise (1 - exp(-t / tau)): |d^k| <= |rise| / tau^k
-        return abs(temp.rise_degc) / temp.tau_s ** np.arange(ORDER + 1), np.array([0.0])
+        rise = abs(temp.rise_degc) / temp.tau_s ** np.arange(ORDER + 1, dtype=np.float64)
+        return np.asarray(rise, dtype=np.float64), np.array([0.0])
     if isinstance(temp, TableTemperature):
         t, v = np.asarray(temp.times_s), np.asarray(temp.temps_degc)
         z[0] = float(np.max(np.abs(v - temp.at(np.zeros(1))[0])))

@@ -635,7 +635,8 @@ class Simulation:
             why = ("the motion is not Euler-angle profiles with gravity only on the compiled engine "
                    "(trajectories, vibration, lever arms and recordings keep the internal grid)")
         elif not s.white_noise_in_sampler:
-            why = "the chain's white noise enters at the internal rate (white_noise 'internal' or a front-end clip)"
+            why = ("the chain's white noise enters at the internal rate (white_noise 'internal' or a "
+                   "front-end clip)")
         elif not cands:
             why = f"no node spacing of at least {nodes.NODE_MIN_SPACING} fits decimation {self._decim}"
         if why is not None:
@@ -654,10 +655,11 @@ class Simulation:
         u_g = db.error_model_bound(w, gt.m, gt.c2, gt.k1, gt.k_t, gt.b_t, dtemp, gt.g_sens, f)
         u_a = db.error_model_bound(f, at.m, at.c2, at.k1, at.k_t, at.b_t, dtemp)
         chosen, bound = None, math.inf
+        chip: Any = s  # a chain with motion_sampling: its filters and LSB (sim_core/chip/chain.py)
         for h in cands:  # largest first
             dt = h / self._fs_fine_true
-            b = max(nodes.error_bound_lsb(float(u_g[4]), dt, s.gyro_filter, s.gyro_lsb_per_rad_s),
-                    nodes.error_bound_lsb(float(u_a[4]), dt, s.accel_filter, s.accel_lsb_per_m_s2))
+            b = max(nodes.error_bound_lsb(float(u_g[4]), dt, chip.gyro_filter, chip.gyro_lsb_per_rad_s),
+                    nodes.error_bound_lsb(float(u_a[4]), dt, chip.accel_filter, chip.accel_lsb_per_m_s2))
             if b <= nodes.NODE_MAX_ERROR_LSB or (mode == "nodes" and h == cands[-1]):
                 chosen, bound = h, b
                 break
@@ -910,7 +912,8 @@ class Simulation:
         slow_a, self._accel_state = self._slow_noise(kernels, self._accel_noise, self._accel_terms,
                                                      self._accel_state, key, bf // r)
         _check_finite(index0, (("q_nb", q), ("omega_true_rad_s", w), ("f_true_m_s2", f), ("temp_degc", temp),
-                               ("gyro_rad_s", vg), ("accel_m_s2", va), ("gyro_rad_s", xg), ("accel_m_s2", xa)))
+                               ("gyro_rad_s", vg), ("accel_m_s2", va), ("gyro_rad_s", xg),
+                               ("accel_m_s2", xa)))
         every = self._decim // h
 
         def keep(x: Array) -> Array:  # node m at row m + 1; outputs at every ``every``-th node

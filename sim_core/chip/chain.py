@@ -488,7 +488,8 @@ class Mpu6050Chain:
         outs: list[Array] = []
         new_state: list[Any] = []
         for i, (filt, sig, k) in enumerate(((self.gyro_filter, gyro, 1), (self.accel_filter, accel, r))):
-            y, s = nodes.node_filter(filt, sig, spacing // k, d // k, None if filt_state is None else filt_state[i])
+            prior = None if filt_state is None else filt_state[i]
+            y, s = nodes.node_filter(filt, sig, spacing // k, d // k, prior)
             outs.append(y)
             new_state.append(s)
         g, a = outs

@@ -124,7 +124,6 @@ def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: n
     n = c.shape[0]
     ms = slow.shape[0]
     s_new = np.empty((n, 3))
-    prev = np.empty(3)
     done = 0  # slow intervals the state has passed
     for k in range(out.shape[0]):
         i = k * step

@@ -30,7 +30,6 @@ internal path. Elsewhere the error is the cubic's, bounded from the motion
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cache
 
@@ -121,8 +120,8 @@ def node_tables(filt: dlpf.DigitalFilter, h: int) -> NodeTables:
     a, b, c, dd = _live_states(*dlpf.state_space(filt))
     g = _impulse_to_state(a, b, h)
     ss = np.linalg.solve(np.eye(a.shape[0]) - a, b)
-    return NodeTables(h=h, a=a, b=b, c=c, dd=dd, ah=np.linalg.matrix_power(a, h), wn=lagrange(np.arange(h) / h) @ g,
-                      ss=ss)
+    return NodeTables(h=h, a=a, b=b, c=c, dd=dd, ah=np.linalg.matrix_power(a, h),
+                      wn=lagrange(np.arange(h) / h) @ g, ss=np.asarray(ss, dtype=np.float64))
 
 
 @cache
@@ -205,8 +204,8 @@ class NodeSignal:
     slow_decimation: int
 
 
-def node_filter(filt: dlpf.DigitalFilter, sig: NodeSignal, h: int, step: int, state: tuple[Array, Array] | None,
-                ) -> tuple[Array, tuple[Array, Array]]:
+def node_filter(filt: dlpf.DigitalFilter, sig: NodeSignal, h: int, step: int,
+                state: tuple[Array, Array] | None) -> tuple[Array, tuple[Array, Array]]:
     """The filter's output at every ``step``-th sample of the block (``n h / step``, 3), and
     its state after the block: (deterministic part, slow part), (n_s, 3) each, whose sum is
     the filter's state (it is linear). ``h``: the node spacing (samples of the filter's grid);
