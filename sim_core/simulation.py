@@ -674,6 +674,7 @@ class Simulation:
         lo, hi = np.floor(kb) - 2, np.ceil(kb) + 1
         order = np.argsort(lo)
         self._node_breaks = (lo[order], hi[order])
+        self._node_breaks_end = float(np.max(hi)) if hi.size else -math.inf
 
     def checkpoint(self) -> Checkpoint:
         """The carried state at the next block boundary (a copy: later blocks do not change
@@ -958,6 +959,8 @@ class Simulation:
     def _exact_intervals(self, m0: int, n_int: int) -> NDArray[np.int64]:
         """The block's intervals (local, sorted) computed on the internal grid: those whose
         stencil holds a breakpoint (:meth:`_plan_nodes`)."""
+        if m0 > self._node_breaks_end:  # past the last breakpoint (most blocks of a run)
+            return _NO_INTERVALS
         lo, hi = self._node_breaks
         sel = (hi >= m0) & (lo <= m0 + n_int - 1)
         if not np.any(sel):
@@ -1082,6 +1085,7 @@ def _compiled_sensor(
 
 _NO_WHITE = np.zeros((0, 3))
 _NO_SLOW = np.zeros((0, 3))
+_NO_INTERVALS = np.zeros(0, dtype=np.int64)
 _NO_PHI = np.zeros(0)
 _NO_WALK = np.zeros(0, dtype=np.bool_)
 

@@ -206,9 +206,10 @@ def quantise(x_lsb: Array, step_lsb: int = 1) -> NDArray[np.int16]:
     (docs/chip.md, "Output step"). The error is uniform, of variance ``step_lsb^2 / 12``.
     """
     lo, hi = output_limits(step_lsb)
-    if step_lsb == 1:
-        return np.clip(np.rint(x_lsb), lo, hi).astype(np.int16)
-    return np.clip(np.rint(x_lsb / step_lsb) * step_lsb, lo, hi).astype(np.int16)
+    y = np.rint(x_lsb) if step_lsb == 1 else np.rint(x_lsb / step_lsb) * step_lsb
+    # np.clip's bits by two ufuncs in place (np.clip's Python layer was ~5 us per call, 3 per block)
+    np.minimum(np.maximum(y, lo, out=y), hi, out=y)
+    return y.astype(np.int16)
 
 
 SaturationMode = Literal["output", "front_end"]
