@@ -28,6 +28,12 @@ and, under ``"auto"``, the one taken where few internal samples are dropped: the
 output-rate draw's per-sample recursion costs more than the vectorised filter (measured, one
 process, 30 s runs: 141 against 81 ms at decimation 1, 67 against 59 at 8, 9 against 9 at 10,
 49 against 54 at 80).
+
+The motion (``motion_sampling="auto"``, the default): where the chain is linear and decimates
+by 16 or more and the motion is analytic, the simulation evaluates the deterministic input only
+at nodes and the chain filters the cubic between them exactly (:meth:`Mpu6050Chain.digitise_nodes`,
+sim_core/chip/nodes.py, docs/adr/0013-chain-motion-at-nodes.md); ``"internal"`` keeps every
+internal sample (the reference).
 """
 
 from __future__ import annotations
