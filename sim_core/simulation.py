@@ -527,7 +527,30 @@ class Simulation:
         imu = config.imu
         bw_g, bw_a = s.white_bandwidths_hz
         gp, ap = imu.gyro_noise.params, imu.accel_noise.params
-        self._white_in_sampler = bool(s.white_noise_in_sampler)
+        self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
+        self._want_mag = config.magnetometer is not None and (bool(self.fields & _MAG_FIELDS) or pre_adc)
+        env, mnt = config.environment, config.mounting
+        # the fused kinematics kernel covers Euler-angle profiles with gravity only, the
+        # sensor aligned with the body; any other motion takes the numpy kinematics
+        self._analytic_motion = (
+            isinstance(config.motion.attitude, EulerProfileLaw)
+            and config.motion.linear is None and config.motion.angular_vibration is None
+            and not self._needs_alpha
+            and not np.any(env.omega_ie_n_rad_s) and np.array_equal(mnt.r_bs, np.eye(3)))
+        self._fused_kinematics = engine == "compiled" and self._analytic_motion
+        if self._fused_kinematics:
+            law = config.motion.attitude
+            assert isinstance(law, EulerProfileLaw)
+            self._profile_tables = _profile_tables((law.heading, law.pitch, law.roll))
+        self._t0_s = 0.0 if resume is None else resume.start_s
+        if start is not None:
+            self._t0_s = start.t0_s
+        self.node_spacing: int | None = None  # internal gyro samples per node (the node path), or None
+        self.node_error_bound_lsb: float | None = None  # that path's error bound (ADR 0013)
+        self._plan_nodes()
+        # the node path draws the white noise at the outputs (it needs the linear chain: ADR 0013),
+        # and so does the numpy engine where the compiled one takes the nodes (the same draws)
+        self._white_in_sampler = bool(s.white_noise_in_sampler) or self._node_white
         if self._white_in_sampler:
             # the sampler draws the white noise (filtered, at its output samples: ADR 0007) with
             # the white streams and these internal-rate sigmas; the generators keep the slow terms
@@ -557,20 +580,6 @@ class Simulation:
         self._accel_state = self._accel_noise.initial_state(self.seed)
         self._sampler_state = s.initial_state()
         self._pending: SampleBlock | None = None
-        self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
-        self._want_mag = config.magnetometer is not None and (bool(self.fields & _MAG_FIELDS) or pre_adc)
-        env, mnt = config.environment, config.mounting
-        # the fused kinematics kernel covers Euler-angle profiles with gravity only, the
-        # sensor aligned with the body; any other motion takes the numpy kinematics
-        self._fused_kinematics = (
-            engine == "compiled" and isinstance(config.motion.attitude, EulerProfileLaw)
-            and config.motion.linear is None and config.motion.angular_vibration is None
-            and not self._needs_alpha
-            and not np.any(env.omega_ie_n_rad_s) and np.array_equal(mnt.r_bs, np.eye(3)))
-        if self._fused_kinematics:
-            law = config.motion.attitude
-            assert isinstance(law, EulerProfileLaw)
-            self._profile_tables = _profile_tables((law.heading, law.pitch, law.roll))
         if engine == "compiled":
             from sim_core import kernels
 
@@ -603,9 +612,6 @@ class Simulation:
             if resume is not None:
                 raise ValueError("give resume or start, not both")
             self._restore(start)
-        self.node_spacing: int | None = None  # internal gyro samples per node (the node path), or None
-        self.node_error_bound_lsb: float | None = None  # that path's error bound (ADR 0013)
-        self._plan_nodes()
 
     @property
     def motion_sampling(self) -> Literal["nodes", "internal"]:
@@ -616,25 +622,28 @@ class Simulation:
     def _plan_nodes(self) -> None:
         """Choose the node path and its spacing from the settings alone (ADR 0013), so a stream
         and a batch of one scenario take the same one: a chain's ``motion_sampling`` "auto"
-        takes it where the chain is linear with its white noise drawn at the output samples,
-        keeps one internal sample in at least ``OUTPUT_DRAW_MIN_DECIMATION``, the motion is on
-        the fused analytic path (Euler profiles), and some spacing's error bound is at most
-        ``NODE_MAX_ERROR_LSB``; "nodes" forces it (the largest spacing within the bound, else
-        the smallest) and says why where it cannot."""
+        takes it where the chain can draw its white noise at the output samples (linear: no
+        front-end clip, ``white_noise`` not "internal"; the node path then draws it there
+        whatever the decimation), the motion is on the fused analytic path (Euler profiles), a
+        node spacing fits the decimation and its error bound is at most ``NODE_MAX_ERROR_LSB``;
+        "nodes" forces it (the largest spacing within the bound, else the smallest) and says
+        why where it cannot."""
         s = self.config.sampling
         mode = getattr(s, "motion_sampling", "internal")
+        self._node_white = False
         if mode == "internal":
             return
         from sim_core import derivative_bounds as db
         from sim_core.chip import nodes
-        from sim_core.chip.chain import OUTPUT_DRAW_MIN_DECIMATION
 
         cands = nodes.spacings(self._decim, self._ratio)
         why = None
-        if not self._fused_kinematics:
-            why = ("the motion is not Euler-angle profiles with gravity only on the compiled engine "
+        if not self._analytic_motion:
+            why = ("the motion is not Euler-angle profiles with gravity only "
                    "(trajectories, vibration, lever arms and recordings keep the internal grid)")
-        elif not s.white_noise_in_sampler:
+        elif mode == "nodes" and self.engine != "compiled":
+            why = "the numpy engine is the readable reference: it keeps the internal grid"
+        elif not getattr(s, "output_white_allowed", False):
             why = ("the chain's white noise enters at the internal rate (white_noise 'internal' or a "
                    "front-end clip)")
         elif not cands:
@@ -643,17 +652,20 @@ class Simulation:
             if mode == "nodes":
                 raise ValueError(f"motion_sampling 'nodes' is not possible here: {why}")
             return
-        if mode == "auto" and self._decim < OUTPUT_DRAW_MIN_DECIMATION:
-            return
         cfg = self.config
         law = cfg.motion.attitude
         assert isinstance(law, EulerProfileLaw)
         t_max = abs(self._t0_s) + cfg.duration_s * 1.1 + 1.0
         dtemp, temp_breaks = db.temperature_bounds(cfg.temperature, t_max)
         w, f = db.euler_signal_bounds(law.heading, law.pitch, law.roll, float(-cfg.environment.g_n_m_s2[2]))
-        gt, at = self._gyro_terms, self._accel_terms
-        u_g = db.error_model_bound(w, gt.m, gt.c2, gt.k1, gt.k_t, gt.b_t, dtemp, gt.g_sens, f)
-        u_a = db.error_model_bound(f, at.m, at.c2, at.k1, at.k_t, at.b_t, dtemp)
+        g, a = cfg.imu.gyro, cfg.imu.accel
+        u_g = db.error_model_bound(w, g.n_matrix(), np.asarray(g.nonlinearity_per_rad_s),
+                                   1.0 + np.asarray(g.scale_error), np.asarray(g.scale_tempco_per_degc),
+                                   np.asarray(g.bias_tempco_rad_s_per_degc), dtemp,
+                                   np.asarray(g.g_sensitivity_rad_s_per_m_s2, dtype=np.float64), f)
+        u_a = db.error_model_bound(f, a.t_inverse(), np.asarray(a.nonlinearity_per_m_s2),
+                                   1.0 + np.asarray(a.scale_error), np.asarray(a.scale_tempco_per_degc),
+                                   np.asarray(a.bias_tempco_m_s2_per_degc), dtemp)
         chosen, bound = None, math.inf
         chip: Any = s  # a chain with motion_sampling: its filters and LSB (sim_core/chip/chain.py)
         for h in cands:  # largest first
@@ -664,6 +676,9 @@ class Simulation:
                 chosen, bound = h, b
                 break
         if chosen is None:
+            return
+        self._node_white = True  # on either engine: the random streams do not depend on it
+        if self.engine != "compiled":
             return
         self.node_spacing, self.node_error_bound_lsb = chosen, bound
         breaks = np.concatenate([db.profile_breakpoints(p) for p in (law.heading, law.pitch, law.roll)]

@@ -298,7 +298,9 @@ def test_fallbacks_keep_the_internal_grid():
     cases = {
         "front-end clip": Mpu6050Chain(settings=S100, saturation=Saturation(mode="front_end")),
         "white noise at the internal rate": Mpu6050Chain(settings=S100, white_noise="internal"),
-        "decimation 8 (1 kHz out)": Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=7)),
+        "decimation 1 (8 kHz out)": Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=0)),
+        # 2 kHz out: no spacing of >= 4 gyro samples that is also whole in accel samples (8 each)
+        "decimation 4 at DLPF_CFG 0": Mpu6050Chain(settings=Mpu6050Settings(dlpf_cfg=0, smplrt_div=3)),
         "asked": Mpu6050Chain(settings=S100, motion_sampling="internal"),
     }
     for name, chain in cases.items():
@@ -319,3 +321,27 @@ def test_fallbacks_keep_the_internal_grid():
         Simulation(forced, seed=1)
     with pytest.raises(ValueError, match="motion_sampling must be"):
         Mpu6050Chain(settings=S100, motion_sampling="sometimes")  # type: ignore[arg-type]
+
+
+def test_below_decimation_16_auto_takes_the_nodes_and_with_them_the_output_rate_white_noise():
+    # bench/bench_chain_paths.py (ADR 0013, "auto"): at decimation 8 and 10 the node path is
+    # ~1.5x the internal one, while the output-rate white draw alone is 0.86-0.96x; so "auto"
+    # takes both together where the nodes fit, and keeps the internal-rate white noise (the
+    # same random stream as before) where they do not
+    s8 = Mpu6050Settings(dlpf_cfg=0, smplrt_div=7)
+    auto = Simulation(_cfg(Mpu6050Chain(settings=s8), BENCH_MOTION, 2.0), seed=4)
+    assert not Mpu6050Chain(settings=s8).white_noise_in_sampler  # the chain alone would not
+    assert (auto.motion_sampling, auto.node_spacing, auto._white_in_sampler) == ("nodes", 8, True)
+    from sim_core.motion import BodyRateLaw
+
+    body = Motion(attitude=BodyRateLaw(rate_z=Profile(initial=0.1)))
+    a = run(_cfg(Mpu6050Chain(settings=s8), body, 2.0), seed=4)
+    b = run(_cfg(Mpu6050Chain(settings=s8, white_noise="internal"), body, 2.0), seed=4)
+    np.testing.assert_array_equal(a.gyro_rad_s, b.gyro_rad_s)
+    # and at decimation 8 the node path is within its bound of the internal path, noise drawn
+    # the same way (white at the outputs) on both
+    _, x = _pre_adc(_cfg(Mpu6050Chain(settings=s8), BENCH_MOTION, 4.0))
+    _, y = _pre_adc(_cfg(Mpu6050Chain(settings=s8, white_noise="output", motion_sampling="internal"),
+                         BENCH_MOTION, 4.0))
+    assert float(np.max(np.abs(x.gyro_pre_adc_lsb - y.gyro_pre_adc_lsb))) <= auto.node_error_bound_lsb + 1e-9
+

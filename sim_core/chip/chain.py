@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
+from functools import cache, cached_property, lru_cache
 from typing import Any, Literal
 
 import numpy as np
@@ -334,10 +334,17 @@ class Mpu6050Chain:
         return self.white_noise == "output" or self.decimation >= OUTPUT_DRAW_MIN_DECIMATION
 
     @property
+    def output_white_allowed(self) -> bool:
+        """Whether the white noise may be drawn at the output samples (the chain is linear:
+        no front-end clip, and ``white_noise`` is not "internal"): the node path's condition
+        (ADR 0013), which then draws it there at any decimation."""
+        return self.saturation.mode == "output" and self.white_noise != "internal"
+
+    @property
     def gyro_rate_hz(self) -> float:
         return self.settings.gyro_rate_hz
 
-    @property
+    @cached_property  # per block on the node path: the settings' lookups cost ~us each
     def accel_ratio(self) -> int:
         return int(round(self.settings.gyro_rate_hz / self.settings.accel_rate_hz))
 
@@ -353,19 +360,19 @@ class Mpu6050Chain:
     def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
         return (None, None)
 
-    @property
+    @cached_property
     def gyro_filter(self) -> dlpf.DigitalFilter:
         return self.settings.gyro_filter
 
-    @property
+    @cached_property
     def accel_filter(self) -> dlpf.DigitalFilter:
         return self.settings.accel_filter
 
-    @property
+    @cached_property
     def gyro_lsb_per_rad_s(self) -> float:
         return self.spec.gyro_lsb(self.settings.fs_sel) / DEG
 
-    @property
+    @cached_property
     def accel_lsb_per_m_s2(self) -> float:
         return self.spec.accel_lsb(self.settings.afs_sel) / G0
 
