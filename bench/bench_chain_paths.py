@@ -1,8 +1,9 @@
 """Where the chain's output-rate white noise and its motion at nodes pay (not a test).
 
-``white_noise="auto"`` draws the white noise at the output samples (ADR 0007) and
-``motion_sampling="auto"`` evaluates the motion at nodes (ADR 0013) only where the chain keeps
-one internal sample in at least ``OUTPUT_DRAW_MIN_DECIMATION``. This measures, per decimation,
+``white_noise="auto"`` draws the white noise at the output samples (ADR 0007) where the chain
+keeps one internal sample in at least ``OUTPUT_DRAW_MIN_DECIMATION``, and
+``motion_sampling="auto"`` evaluates the motion at nodes (ADR 0013), with the white noise at
+the outputs, wherever a node spacing fits. This measures, per decimation,
 30 s runs of bench/bench_core.py's workload through the three paths, interleaved in one
 process:
 
@@ -77,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"chain paths, {dur:.0f} s runs, {args.rounds} interleaved rounds, one process; "
           f"machine: {machine()}")
     print(f"floor (numpy, 6 normals per output sample): {statistics.median(floor) * 1e9:.1f} ns per sample")
-    print(f"auto takes the output-rate draw and the nodes from decimation {OUTPUT_DRAW_MIN_DECIMATION}")
+    print(f"auto: the nodes (and with them the output-rate draw) wherever a spacing fits and the motion is "
+          f"analytic; the output-rate draw alone from decimation {OUTPUT_DRAW_MIN_DECIMATION}")
     print(f"{'DLPF_CFG/DIV':>12s} {'D':>3s} {'out Hz':>7s} {'internal ms':>12s} {'white out ms':>13s} "
           f"{'nodes ms':>9s} {'internal/white out':>19s} {'internal/nodes':>15s}  nodes")
     for i, (s, paths, note) in enumerate(rows):

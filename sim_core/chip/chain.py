@@ -29,9 +29,10 @@ output-rate draw's per-sample recursion costs more than the vectorised filter (m
 process, 30 s runs: 141 against 81 ms at decimation 1, 67 against 59 at 8, 9 against 9 at 10,
 49 against 54 at 80).
 
-The motion (``motion_sampling="auto"``, the default): where the chain is linear and decimates
-by 16 or more and the motion is analytic, the simulation evaluates the deterministic input only
-at nodes and the chain filters the cubic between them exactly (:meth:`Mpu6050Chain.digitise_nodes`,
+The motion (``motion_sampling="auto"``, the default): where the chain is linear, a node spacing
+fits its decimation and the motion is analytic, the simulation evaluates the deterministic input
+only at nodes (the white noise then at the outputs, at any decimation) and the chain filters the
+cubic between them exactly (:meth:`Mpu6050Chain.digitise_nodes`,
 sim_core/chip/nodes.py, docs/adr/0013-chain-motion-at-nodes.md); ``"internal"`` keeps every
 internal sample (the reference).
 """
@@ -66,7 +67,10 @@ MotionSampling = Literal["auto", "nodes", "internal"]
 OUTPUT_DRAW_MIN_DECIMATION = 16
 """``white_noise="auto"`` draws the white noise at the output samples (ADR 0007) when the chain
 keeps one internal sample in at least this many (e.g. DLPF_CFG 0 at 100 Hz: 80), else at the
-internal rate: the break-even measured near 10 (the module docstring)."""
+internal rate: alone, the output-rate draw measured 0.59x the internal one at decimation 1,
+0.86 at 8, 0.96 at 10, 0.98-1.00 from 16 to 80 (bench/bench_chain_paths.py, ADR 0007 "Revised
+(2026-12-17, second)"). Where the motion is taken at nodes (ADR 0013), the simulation draws it
+at the outputs whatever the decimation: the two together measured 1.5x at 8 and 10."""
 """Where the chain's white noise is drawn: ``output`` at the kept samples, exact in
 distribution (the default); ``internal``: at the internal rate, then filtered (the reference)."""
 
@@ -328,7 +332,8 @@ class Mpu6050Chain:
         front-end clip: clipping signal plus noise before the DLPF is not linear, so the noise
         must be there, at the internal rate, to be clipped with it (ADR 0007's draw needs a
         linear path). ``"auto"``: where the chain keeps one internal sample in at least
-        :data:`OUTPUT_DRAW_MIN_DECIMATION`."""
+        :data:`OUTPUT_DRAW_MIN_DECIMATION` (and, decided by the simulation, wherever the motion
+        is taken at nodes: :attr:`output_white_allowed`, ADR 0013)."""
         if self.saturation.mode != "output" or self.white_noise == "internal":
             return False
         return self.white_noise == "output" or self.decimation >= OUTPUT_DRAW_MIN_DECIMATION
