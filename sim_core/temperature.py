@@ -73,8 +73,10 @@ class WarmupTemperature:
 
     def at(self, t_s: Array) -> Array:
         t = np.maximum(np.asarray(t_s, dtype=np.float64), 0.0)
-        with np.errstate(over="ignore"):  # a tiny tau_s: t / tau_s -> inf, exp(-inf) = 0, the warm limit
-            x = t / self.tau_s
+        # t / tau_s capped at 1000 (a tiny tau_s would overflow it): expm1(-x) is exactly -1.0
+        # from x ~ 37 on, so the same bits as the uncapped ratio, without np.errstate's ~10 us
+        # per call (a block of the chain's node path calls this once)
+        x = np.minimum(t, 1000.0 * self.tau_s) / self.tau_s
         return self.ambient_degc + self.rise_degc * -np.expm1(-x)
 
 
