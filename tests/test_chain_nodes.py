@@ -345,3 +345,26 @@ def test_below_decimation_16_auto_takes_the_nodes_and_with_them_the_output_rate_
                          BENCH_MOTION, 4.0))
     assert float(np.max(np.abs(x.gyro_pre_adc_lsb - y.gyro_pre_adc_lsb))) <= auto.node_error_bound_lsb + 1e-9
 
+
+
+def test_the_slow_noise_terms_pass_the_node_path_exactly():
+    # only the slow terms (flicker's Gauss-Markov sum and random walks, no white noise, no
+    # motion, no errors): their line between slow samples is filtered exactly on its own slow
+    # intervals (64 gyro samples, 8 accel), so the node path equals the internal path to
+    # rounding, not merely within the cubic's bound (here 0: a level chip has no derivatives)
+    slow_only = ImuModel(
+        gyro_noise=GyroNoise(bias_instability_rad_s=(5 * DEG / 3600,) * 3, rrw_rad_s_rts=(1e-3,) * 3),
+        accel_noise=AccelNoise(bias_instability_m_s2=(5e-4,) * 3, rrw_m_s2_rts=(1e-3,) * 3))
+    level = Motion(attitude=EulerProfileLaw())
+    runs = []
+    for ms in ("auto", "internal"):
+        cfg = SimulationConfig(duration_s=30.0, sampling=Mpu6050Chain(settings=S100, motion_sampling=ms),
+                               imu=slow_only, motion=level)
+        runs.append(_pre_adc(cfg))
+    (sim, a), (_, b) = runs
+    assert sim.motion_sampling == "nodes" and sim.node_error_bound_lsb == 0.0
+    for name in ("gyro_pre_adc_lsb", "accel_pre_adc_lsb"):
+        x, y = getattr(a, name), getattr(b, name)
+        walk = float(np.max(np.abs(y - y[0])))  # the slow terms move the output by this much
+        assert walk > 1.0  # LSB: a random walk of 1e-3 per root second over 30 s
+        assert float(np.max(np.abs(x - y))) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))), name
