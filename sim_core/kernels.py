@@ -9,6 +9,8 @@ relative in float64):
   (row 2 of ``r_nb`` times g, from the pitch and roll); :func:`euler_profile_kinematics`
   evaluates the profiles first (:func:`_profile_series`: a sinusoid's phase rotated from
   sample to sample, one sincos per 16 samples);
+* :func:`slow_sums`: the slow terms' recursion of ``noise.NoiseGenerator.block`` (part of
+  :func:`errors_and_noise`, and on its own for the chip chain's node path, ADR 0013);
 * :func:`errors_and_noise`: ``errors.apply_gyro_errors`` / ``apply_accel_errors`` plus
   ``noise.NoiseGenerator.block`` (white scaling, the slow AR(1) / random-walk terms and their
   linear interpolation) on normals drawn by numpy with the same keys, so the random streams
@@ -400,6 +402,9 @@ def warm() -> None:
     errors_and_noise(np.zeros((4, 3)), z3, z3, 1, eye, v3, v3 + 1, v3, v3, v3, np.zeros((3, 3)),
                      np.zeros(4), z3, v3, np.zeros((2, 1, 3)), np.zeros((1, 3)), np.zeros(1),
                      np.zeros(1, dtype=np.bool_), np.zeros((1, 3)), 2)
+    # called directly by the chain's node path too
+    slow_sums(np.zeros((2, 1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros(1, dtype=np.bool_),
+              np.zeros((1, 3)), np.zeros((2, 3)), np.zeros(3))
     sos = np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     sos_filter_keep(z3, np.zeros((1, 2, 3)), sos, np.array([1], dtype=np.int64),
                     np.zeros(1, dtype=np.bool_), np.arange(4, dtype=np.int64), np.zeros((4, 3)))
