@@ -943,7 +943,7 @@ class Simulation:
         dig, self._sampler_state = cfg.sampling.digitise_nodes(  # type: ignore[attr-defined]
             self._sampler_state, gyro, accel, h, g_add, a_add, temp_out, white=white,
             compiled=self.engine == "compiled")
-        self._nav = (np.zeros((t_nodes.shape[0], 3)), None, None)
+        self._nav = (_zeros3(t_nodes.shape[0]), None, None)
         return t_nodes, (q if want_q else None), w, f, temp_out, dig, keep
 
     def _node_model(self, kernels: Any, w: Array, f: Array, dtemp: Array, stride: int) -> tuple[Array, Array]:
@@ -969,7 +969,7 @@ class Simulation:
         st = np.array(state, dtype=np.float64).reshape(k_terms, 3)
         slow, last = np.zeros((n // noise.slow_decimation, 3)), np.zeros(3)
         kernels.slow_sums(slow_e, terms.c_slow, terms.phi, terms.walk, st, slow, last)
-        return (slow, last), tuple(st[i].copy() for i in range(k_terms))
+        return (slow, last), tuple(st)  # rows of a fresh array: nothing else writes to it
 
     def _exact_intervals(self, m0: int, n_int: int) -> NDArray[np.int64]:
         """The block's intervals (local, sorted) computed on the internal grid: those whose
@@ -1099,6 +1099,15 @@ def _compiled_sensor(
 
 
 _NO_WHITE = np.zeros((0, 3))
+
+
+@functools.lru_cache(maxsize=8)
+def _zeros3(n: int) -> Array:
+    """A read-only (n, 3) zero array (the node path's navigation acceleration, per block)."""
+    z = np.zeros((n, 3))
+    z.setflags(write=False)
+    return z
+
 _NO_SLOW = np.zeros((0, 3))
 _NO_INTERVALS = np.zeros(0, dtype=np.int64)
 _NO_PHI = np.zeros(0)

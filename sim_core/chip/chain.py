@@ -47,7 +47,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_core.chip import dlpf, mpu6500_dlpf, nodes
+from sim_core.chip import chain_kernels, dlpf, mpu6500_dlpf, nodes
 from sim_core.chip.nodes import NodeSignal
 from sim_core.chip.spec import MPU6050, ChipSpec
 from sim_core.normals import KeyedStream
@@ -442,24 +442,31 @@ class Mpu6050Chain:
         ``state``: the two filters' noise states ((n, 3) each), None on the first block
         (then drawn stationary from the block's own generators, before the block's draws).
         """
-        d, r = self.decimation, self.accel_ratio
-        k = np.arange(n_gyro // d, dtype=np.int64) * d
+        plans = self._white_plans.get(n_gyro)
+        if plans is None:  # once per block length (a run has one or two): the kept samples' events
+            d, r = self.decimation, self.accel_ratio
+            k = np.arange(n_gyro // d, dtype=np.int64) * d
+            plans = (_white_plan(self.gyro_filter, k.tobytes(), n_gyro),
+                     _white_plan(self.accel_filter, (k // r).tobytes(), n_gyro // r))
+            self._white_plans[n_gyro] = plans
         outs: list[Array | None] = []
         new_state: list[Array | None] = []
-        sensors: tuple[tuple[dlpf.DigitalFilter, KeyedStream, Array, NDArray[np.int64], int], ...] = (
-            (self.gyro_filter, white.gyro_rng, white.gyro_sigma, k, n_gyro),
-            (self.accel_filter, white.accel_rng, white.accel_sigma, k // r, n_gyro // r))
-        for i, (filt, rng, sigma, keep, n_int) in enumerate(sensors):
-            sig = np.asarray(sigma, dtype=np.float64)
-            if not np.any(sig):
+        for i, (filt, rng, sigma) in enumerate(((self.gyro_filter, white.gyro_rng, white.gyro_sigma),
+                                                (self.accel_filter, white.accel_rng, white.accel_sigma))):
+            if not sigma.any():
                 outs.append(None)
                 new_state.append(None)
                 continue
             s = None if state is None else state[i]
-            y, s = decimated_white_of(filt, keep, n_int, sig, s, rng, compiled=compiled)
+            y, s = _decimated_white_planned(filt, plans[i], sigma, s, rng, compiled=compiled)
             outs.append(y)
             new_state.append(s)
         return outs[0], outs[1], (new_state[0], new_state[1])
+
+    @cached_property
+    def _white_plans(self) -> dict[int, tuple[Any, Any]]:
+        """:meth:`output_white`'s event plans by block length (internal gyro samples)."""
+        return {}
 
     def digitise(
         self,
@@ -759,19 +766,26 @@ def decimated_white_of(
     Draws from ``rng``: the initial state (n, 3) on the first block, then (E, n + 1, 3),
     E the distinct kept samples, in time order (so a shorter block's draws are a prefix).
     """
+    keep = np.ascontiguousarray(keep, dtype=np.int64)
+    return _decimated_white_planned(filt, _white_plan(filt, keep.tobytes(), n_internal), sigma, state, rng,
+                                    compiled=compiled)
+
+
+def _decimated_white_planned(
+    filt: dlpf.DigitalFilter, plan: tuple[NDArray[np.int64], NDArray[np.int64], Array, Array], sigma: Array,
+    state: Array | None, rng: np.random.Generator | KeyedStream, *, compiled: bool,
+) -> tuple[Array, Array]:
+    """:func:`decimated_white_of` with the block's events already planned (:func:`_white_plan`)."""
     a, _, c, _, p_root = white_noise_model_of(filt)
     n = a.shape[0]
     if state is None:
         state = (p_root @ rng.standard_normal((n, 3))) * sigma
-    keep = np.ascontiguousarray(keep, dtype=np.int64)
-    inverse, kind, phi, root = _white_plan(filt, keep.tobytes(), n_internal)
+    inverse, kind, phi, root = plan
     z = rng.standard_normal((kind.shape[0], n + 1, 3))
     if compiled:
-        from sim_core.chip import chain_kernels
-
         s = np.array(state, dtype=np.float64)  # a copy: the kernel updates it in place
         y = np.empty((kind.shape[0], 3))
         chain_kernels.decimated_white(z, kind, phi, root, c, sigma, s, y)
     else:
         y, s = decimated_white_reference(z, kind, phi, root, c, sigma, np.asarray(state, dtype=np.float64))
-    return y[inverse], s
+    return (y if inverse.shape[0] == kind.shape[0] else y[inverse]), s

@@ -36,7 +36,7 @@ from functools import cache
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_core.chip import dlpf
+from sim_core.chip import chain_kernels, dlpf
 
 Array = NDArray[np.float64]
 NODE_MAX_ERROR_LSB = 0.01
@@ -212,8 +212,6 @@ def node_filter(filt: dlpf.DigitalFilter, sig: NodeSignal, h: int, step: int,
     ``state`` None: the first block, settled on its first input (as the internal path's
     filter starts). The kernels of sim_core/chip/chain_kernels.py (interpreted in a short
     run, ADR 0004); :func:`node_filter_reference` states a whole run in numpy."""
-    from sim_core.chip import chain_kernels
-
     t, st = node_tables(filt, h), slow_tables(filt, sig.slow_decimation)
     n_int = sig.exact.shape[0]
     every = step // h
