@@ -416,8 +416,8 @@ class NonFiniteOutputError(ValueError):
 
 def _check_finite(index0: int, arrays: tuple[tuple[str, Array | None], ...]) -> None:
     """Raise NonFiniteOutputError if any array has a NaN or inf (one pass over each array:
-    a few percent of a block's generation time); ``None`` (not computed) is skipped."""
-    bad = tuple(name for name, a in arrays if a is not None and not np.isfinite(a).all())
+    a few percent of a block's generation time); ``None`` (not computed) or empty is skipped."""
+    bad = tuple(name for name, a in arrays if a is not None and a.size and not np.isfinite(a).all())
     if bad:
         raise NonFiniteOutputError(bad, index0)
 
@@ -908,10 +908,12 @@ class Simulation:
         temp = cfg.temperature.at(t_nodes)
         vg, va = self._node_model(kernels, w, f, temp - self.temp0_degc, 1)
         ex = self._exact_intervals(m0, n_int)
-        exact = np.full(n_int, -1, dtype=np.int64)
-        exact[ex] = np.arange(ex.shape[0])
-        xg, xa = np.empty((ex.shape[0] * h, 3)), np.empty((ex.shape[0] * (h // r), 3))
-        if ex.shape[0]:  # runs of consecutive intervals, each a uniform grid for the kinematics
+        if not ex.shape[0]:  # most blocks: no breakpoint near (shared read-only arrays)
+            exact, xg, xa = _no_exact(n_int), _NO_SLOW, _NO_SLOW
+        else:  # runs of consecutive intervals, each a uniform grid for the kinematics
+            exact = np.full(n_int, -1, dtype=np.int64)
+            exact[ex] = np.arange(ex.shape[0])
+            xg, xa = np.empty((ex.shape[0] * h, 3)), np.empty((ex.shape[0] * (h // r), 3))
             cuts = np.flatnonzero(np.diff(ex) != 1) + 1
             for run in np.split(ex, cuts):
                 lo = int(run[0])
@@ -1099,6 +1101,13 @@ def _compiled_sensor(
 
 
 _NO_WHITE = np.zeros((0, 3))
+
+
+@functools.lru_cache(maxsize=8)
+def _no_exact(n: int) -> NDArray[np.int64]:
+    """An (n,) array of -1, shared: a node-path block with no interval on the internal grid (the
+    kernels only read it; writable, so they keep the signature warm() compiled)."""
+    return np.full(n, -1, dtype=np.int64)
 
 
 @functools.lru_cache(maxsize=8)
