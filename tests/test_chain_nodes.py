@@ -368,3 +368,23 @@ def test_the_slow_noise_terms_pass_the_node_path_exactly():
         walk = float(np.max(np.abs(y - y[0])))  # the slow terms move the output by this much
         assert walk > 1.0  # LSB: a random walk of 1e-3 per root second over 30 s
         assert float(np.max(np.abs(x - y))) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))), name
+
+
+def test_the_compiled_adc_gives_the_numpy_adcs_bits():
+    # chain_kernels.adc_counts (the node path's ADC): the same products, ties to even, int16
+    # saturation and decoding as adc's numpy arithmetic, bit for bit (ties and a clip included)
+    from sim_core.chip.chain import adc
+
+    ch = Mpu6050Chain()
+    rng = np.random.default_rng(1)
+    g, a = rng.standard_normal((4000, 3)) * 5.0, rng.standard_normal((4000, 3)) * 30.0
+    g[0] = np.array([0.5, -0.5, 2.5]) / ch.gyro_lsb_per_rad_s  # exact ties: 0, -0, 2
+    a[0] = np.array([1.5, -2.5, 1e9]) / ch.accel_lsb_per_m_s2  # 2, -2, saturated
+    t = np.full(4000, 30.0)
+    x = adc(ch.spec, g, a, None, None, t, ch.gyro_lsb_per_rad_s, ch.accel_lsb_per_m_s2)
+    y = adc(ch.spec, g, a, None, None, t, ch.gyro_lsb_per_rad_s, ch.accel_lsb_per_m_s2, compiled=True)
+    for name in ("gyro_rad_s", "accel_m_s2", "gyro_counts", "accel_counts", "temp_counts", "gyro_pre_adc_lsb",
+                 "accel_pre_adc_lsb"):
+        u, v = getattr(x, name), getattr(y, name)
+        assert u.dtype == v.dtype and np.array_equal(u, v), name
+    assert y.accel_counts[0].tolist() == [2, -2, 32767] and y.gyro_counts[0].tolist() == [0, 0, 2]

@@ -293,9 +293,23 @@ def adc(
     temp_degc: Array,
     gyro_lsb_per_rad_s: float,
     accel_lsb_per_m_s2: float,
+    *,
+    compiled: bool = False,
 ) -> DigitalOut:
-    """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts."""
+    """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts.
+    ``compiled`` (and 1-LSB output steps): both sensors in one pass of
+    ``chain_kernels.adc_counts``, the same arithmetic (the node path, ADR 0013)."""
     g, a = add_output_noise(gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2)
+    if compiled and spec.gyro_output_step_lsb == 1 and spec.accel_output_step_lsb == 1 and g.shape == a.shape:
+        lo, hi = output_limits(1)
+        g_lsb, a_lsb = np.empty_like(g), np.empty_like(a)
+        gc, ac = np.empty(g.shape, dtype=np.int16), np.empty(a.shape, dtype=np.int16)
+        g_si, a_si = np.empty_like(g), np.empty_like(a)
+        chain_kernels.adc_counts(g, a, gyro_lsb_per_rad_s, accel_lsb_per_m_s2, float(lo), float(hi),
+                                 g_lsb, a_lsb, gc, ac, g_si, a_si)
+        tc = quantise(spec.temp_counts(temp_degc))
+        return DigitalOut(gyro_rad_s=g_si, accel_m_s2=a_si, gyro_counts=gc, accel_counts=ac, temp_counts=tc,
+                          gyro_pre_adc_lsb=g_lsb, accel_pre_adc_lsb=a_lsb)
     g_lsb, a_lsb = g * gyro_lsb_per_rad_s, a * accel_lsb_per_m_s2
     gc, ac = quantise(g_lsb, spec.gyro_output_step_lsb), quantise(a_lsb, spec.accel_output_step_lsb)
     tc = quantise(spec.temp_counts(temp_degc))
@@ -528,7 +542,7 @@ class Mpu6050Chain:
             a = a if an is None else a + an
             out_state = (*new_state, *noise_state)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
-                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), out_state
+                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2, compiled=compiled), out_state
 
 
 FAST_PATH_MAX_CORRELATION = 0.05

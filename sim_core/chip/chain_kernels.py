@@ -165,6 +165,27 @@ def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: n
                 state[r, j] = s_new[r, j]
 
 
+@kernel
+def adc_counts(g: np.ndarray, a: np.ndarray, lsb_g: float, lsb_a: float, lo: float, hi: float,
+               g_lsb: np.ndarray, a_lsb: np.ndarray, gc: np.ndarray, ac: np.ndarray, g_si: np.ndarray,
+               a_si: np.ndarray) -> None:
+    """sim_core.chip.chain.adc for 1-LSB output steps, both sensors (B, 3) in one pass: the
+    value in LSB (``x lsb``), rounded half to even and saturated at ``lo .. hi`` (int16), then
+    decoded (``counts / lsb``): the numpy path's operations, in its order."""
+    for i in range(g.shape[0]):
+        for j in range(3):
+            x = g[i, j] * lsb_g
+            g_lsb[i, j] = x
+            c = min(max(np.rint(x), lo), hi)
+            gc[i, j] = np.int16(c)
+            g_si[i, j] = np.int16(c) / lsb_g
+            x = a[i, j] * lsb_a
+            a_lsb[i, j] = x
+            c = min(max(np.rint(x), lo), hi)
+            ac[i, j] = np.int16(c)
+            a_si[i, j] = np.int16(c) / lsb_a
+
+
 def warm() -> None:
     """Compile (or load from the cache) the kernel on tiny inputs."""
     compile_all()
@@ -175,3 +196,5 @@ def warm() -> None:
                 0.0, z22, np.zeros((4, 2)), np.zeros((2, 3)), np.zeros((2, 3)))
     slow_filter(np.zeros((2, 3)), np.zeros(3), 2, 1, z2, 0.0, z22, z2, z2, np.zeros((2, 2, 2)), z22, z22,
                 np.zeros((2, 3)), np.zeros((4, 3)))
+    z3, c3 = np.zeros((2, 3)), np.zeros((2, 3), dtype=np.int16)
+    adc_counts(z3, z3, 1.0, 1.0, -32768.0, 32767.0, z3.copy(), z3.copy(), c3, c3.copy(), z3.copy(), z3.copy())
