@@ -6,7 +6,7 @@ error model, white + flicker + random-walk noise, a warming die):
 * floor: numpy drawing 6 standard normals per output sample;
 * gnss-ins-sim at 100 Hz (optional, ``--gnss-ins-sim PATH``: a checkout outside this repo,
   driven as bench/bench_peers.py does);
-* the chain as it runs by default: the motion at nodes every 2 ms and the DLPF's exact
+* the chain as it runs by default: the motion at nodes (every 10 ms here) and the DLPF's exact
   response between them (``motion_sampling="auto"``, docs/adr/0013-chain-motion-at-nodes.md),
   white noise drawn filtered at the output samples (docs/adr/0007-output-rate-chain-noise.md);
 * the chain with the motion at every 8 kHz sample (``motion_sampling="internal"``, the
