@@ -754,10 +754,9 @@ def _white_plan(filt: dlpf.DigitalFilter, keep: bytes, n_internal: int
     inverse, gaps = white_events(np.frombuffer(keep, dtype=np.int64), n_internal)
     classes, kind = np.unique(gaps, return_inverse=True)
     models = [white_gap_model_of(filt, int(g)) for g in classes]
-    out = (inverse, kind.astype(np.int64), np.stack([m[0] for m in models]), np.stack([m[1] for m in models]))
-    for x in out:
-        x.setflags(write=False)
-    return out
+    # shared by every block of a run and only read; left writable so the kernel keeps the
+    # signature kernels.warm() compiles (a read-only array is another numba specialisation)
+    return inverse, kind.astype(np.int64), np.stack([m[0] for m in models]), np.stack([m[1] for m in models])
 
 
 def decimated_white(
