@@ -21,18 +21,21 @@ Run: ``python bench/bench_chain_paths.py [--quick] [--rounds N]``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as bench_core and bench_chain
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repo, as bench_startup does
 
-from bench.bench_core import config, machine
-from sim_core.chip.chain import OUTPUT_DRAW_MIN_DECIMATION, Mpu6050Chain, Mpu6050Settings
-from sim_core.simulation import Simulation, run
+from bench.bench_core import config, machine  # noqa: E402
+from sim_core.chip.chain import OUTPUT_DRAW_MIN_DECIMATION, Mpu6050Chain, Mpu6050Settings  # noqa: E402
+from sim_core.simulation import Simulation, run  # noqa: E402
 
 CASES = ((0, 0), (0, 7), (3, 9), (0, 15), (0, 39), (0, 79))  # (DLPF_CFG, SMPLRT_DIV): D 1, 8, 10, 16, 40, 80
 
