@@ -957,8 +957,7 @@ class Simulation:
             out = np.empty((n, 3))
             t = terms
             kernels.errors_and_noise(out, x, f, st, t.m, t.c2, t.k1, t.k_t, t.b1, t.b_t, t.g_sens, dtemp,
-                                     _NO_WHITE, t.ws, np.zeros((n, 0, 3)), _NO_SLOW, _NO_PHI, _NO_WALK,
-                                     _NO_SLOW, 1)
+                                     _NO_WHITE, t.ws, _NO_E_SLOW, _NO_SLOW, _NO_PHI, _NO_WALK, _NO_SLOW, 1)
             outs.append(out)
         return outs[0], outs[1]
 
@@ -1118,6 +1117,7 @@ def _zeros3(n: int) -> Array:
     return z
 
 _NO_SLOW = np.zeros((0, 3))
+_NO_E_SLOW = np.zeros((0, 0, 3))  # no slow terms' normals (errors_and_noise reads none)
 _NO_INTERVALS = np.zeros(0, dtype=np.int64)
 _NO_PHI = np.zeros(0)
 _NO_WALK = np.zeros(0, dtype=np.bool_)
