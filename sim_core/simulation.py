@@ -416,8 +416,8 @@ class NonFiniteOutputError(ValueError):
 
 def _check_finite(index0: int, arrays: tuple[tuple[str, Array | None], ...]) -> None:
     """Raise NonFiniteOutputError if any array has a NaN or inf (one pass over each array:
-    a few percent of a block's generation time); ``None`` (not computed) is skipped."""
-    bad = tuple(name for name, a in arrays if a is not None and not np.isfinite(a).all())
+    a few percent of a block's generation time); ``None`` (not computed) or empty is skipped."""
+    bad = tuple(name for name, a in arrays if a is not None and a.size and not np.isfinite(a).all())
     if bad:
         raise NonFiniteOutputError(bad, index0)
 
@@ -527,7 +527,30 @@ class Simulation:
         imu = config.imu
         bw_g, bw_a = s.white_bandwidths_hz
         gp, ap = imu.gyro_noise.params, imu.accel_noise.params
-        self._white_in_sampler = bool(s.white_noise_in_sampler)
+        self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
+        self._want_mag = config.magnetometer is not None and (bool(self.fields & _MAG_FIELDS) or pre_adc)
+        env, mnt = config.environment, config.mounting
+        # the fused kinematics kernel covers Euler-angle profiles with gravity only, the
+        # sensor aligned with the body; any other motion takes the numpy kinematics
+        self._analytic_motion = (
+            isinstance(config.motion.attitude, EulerProfileLaw)
+            and config.motion.linear is None and config.motion.angular_vibration is None
+            and not self._needs_alpha
+            and not np.any(env.omega_ie_n_rad_s) and np.array_equal(mnt.r_bs, np.eye(3)))
+        self._fused_kinematics = engine == "compiled" and self._analytic_motion
+        if self._fused_kinematics:
+            law = config.motion.attitude
+            assert isinstance(law, EulerProfileLaw)
+            self._profile_tables = _profile_tables((law.heading, law.pitch, law.roll))
+        self._t0_s = 0.0 if resume is None else resume.start_s
+        if start is not None:
+            self._t0_s = start.t0_s
+        self.node_spacing: int | None = None  # internal gyro samples per node (the node path), or None
+        self.node_error_bound_lsb: float | None = None  # that path's error bound (ADR 0013)
+        self._plan_nodes()
+        # the node path draws the white noise at the outputs (it needs the linear chain: ADR 0013),
+        # and so does the numpy engine where the compiled one takes the nodes (the same draws)
+        self._white_in_sampler = bool(s.white_noise_in_sampler) or self._node_white
         if self._white_in_sampler:
             # the sampler draws the white noise (filtered, at its output samples: ADR 0007) with
             # the white streams and these internal-rate sigmas; the generators keep the slow terms
@@ -557,20 +580,6 @@ class Simulation:
         self._accel_state = self._accel_noise.initial_state(self.seed)
         self._sampler_state = s.initial_state()
         self._pending: SampleBlock | None = None
-        self._needs_alpha = any(x != 0.0 for x in config.mounting.lever_arm_b_m)
-        self._want_mag = config.magnetometer is not None and (bool(self.fields & _MAG_FIELDS) or pre_adc)
-        env, mnt = config.environment, config.mounting
-        # the fused kinematics kernel covers Euler-angle profiles with gravity only, the
-        # sensor aligned with the body; any other motion takes the numpy kinematics
-        self._fused_kinematics = (
-            engine == "compiled" and isinstance(config.motion.attitude, EulerProfileLaw)
-            and config.motion.linear is None and config.motion.angular_vibration is None
-            and not self._needs_alpha
-            and not np.any(env.omega_ie_n_rad_s) and np.array_equal(mnt.r_bs, np.eye(3)))
-        if self._fused_kinematics:
-            law = config.motion.attitude
-            assert isinstance(law, EulerProfileLaw)
-            self._profile_tables = _profile_tables((law.heading, law.pitch, law.roll))
         if engine == "compiled":
             from sim_core import kernels
 
@@ -603,6 +612,84 @@ class Simulation:
             if resume is not None:
                 raise ValueError("give resume or start, not both")
             self._restore(start)
+
+    @property
+    def motion_sampling(self) -> Literal["nodes", "internal"]:
+        """Where this run evaluates the motion: at nodes, the DLPF's exact response between
+        them (a chain's ``motion_sampling``, sim_core/chip/nodes.py), or on the internal grid."""
+        return "internal" if self.node_spacing is None else "nodes"
+
+    def _plan_nodes(self) -> None:
+        """Choose the node path and its spacing from the settings alone (ADR 0013), so a stream
+        and a batch of one scenario take the same one: a chain's ``motion_sampling`` "auto"
+        takes it where the chain can draw its white noise at the output samples (linear: no
+        front-end clip, ``white_noise`` not "internal"; the node path then draws it there
+        whatever the decimation), the motion is on the fused analytic path (Euler profiles), a
+        node spacing fits the decimation and its error bound is at most ``NODE_MAX_ERROR_LSB``;
+        "nodes" forces it (the largest spacing within the bound, else the smallest) and says
+        why where it cannot."""
+        s = self.config.sampling
+        mode = getattr(s, "motion_sampling", "internal")
+        self._node_white = False
+        if mode == "internal":
+            return
+        from sim_core import derivative_bounds as db
+        from sim_core.chip import nodes
+
+        cands = nodes.spacings(self._decim, self._ratio)
+        why = None
+        if not self._analytic_motion:
+            why = ("the motion is not Euler-angle profiles with gravity only "
+                   "(trajectories, vibration, lever arms and recordings keep the internal grid)")
+        elif mode == "nodes" and self.engine != "compiled":
+            why = "the numpy engine is the readable reference: it keeps the internal grid"
+        elif not getattr(s, "output_white_allowed", False):
+            why = ("the chain's white noise enters at the internal rate (white_noise 'internal' or a "
+                   "front-end clip)")
+        elif not cands:
+            why = f"no node spacing of at least {nodes.NODE_MIN_SPACING} fits decimation {self._decim}"
+        if why is not None:
+            if mode == "nodes":
+                raise ValueError(f"motion_sampling 'nodes' is not possible here: {why}")
+            return
+        cfg = self.config
+        law = cfg.motion.attitude
+        assert isinstance(law, EulerProfileLaw)
+        t_max = abs(self._t0_s) + cfg.duration_s * 1.1 + 1.0
+        dtemp, temp_breaks = db.temperature_bounds(cfg.temperature, t_max)
+        w, f = db.euler_signal_bounds(law.heading, law.pitch, law.roll, float(-cfg.environment.g_n_m_s2[2]))
+        g, a = cfg.imu.gyro, cfg.imu.accel
+        u_g = db.error_model_bound(w, g.n_matrix(), np.asarray(g.nonlinearity_per_rad_s),
+                                   1.0 + np.asarray(g.scale_error), np.asarray(g.scale_tempco_per_degc),
+                                   np.asarray(g.bias_tempco_rad_s_per_degc), dtemp,
+                                   np.asarray(g.g_sensitivity_rad_s_per_m_s2, dtype=np.float64), f)
+        u_a = db.error_model_bound(f, a.t_inverse(), np.asarray(a.nonlinearity_per_m_s2),
+                                   1.0 + np.asarray(a.scale_error), np.asarray(a.scale_tempco_per_degc),
+                                   np.asarray(a.bias_tempco_m_s2_per_degc), dtemp)
+        chosen, bound = None, math.inf
+        chip: Any = s  # a chain with motion_sampling: its filters and LSB (sim_core/chip/chain.py)
+        for h in cands:  # largest first
+            dt = h / self._fs_fine_true
+            b = max(nodes.error_bound_lsb(float(u_g[4]), dt, chip.gyro_filter, chip.gyro_lsb_per_rad_s),
+                    nodes.error_bound_lsb(float(u_a[4]), dt, chip.accel_filter, chip.accel_lsb_per_m_s2))
+            if b <= nodes.NODE_MAX_ERROR_LSB or (mode == "nodes" and h == cands[-1]):
+                chosen, bound = h, b
+                break
+        if chosen is None:
+            return
+        self._node_white = True  # on either engine: the random streams do not depend on it
+        if self.engine != "compiled":
+            return
+        self.node_spacing, self.node_error_bound_lsb = chosen, bound
+        breaks = np.concatenate([db.profile_breakpoints(p) for p in (law.heading, law.pitch, law.roll)]
+                                + [temp_breaks])
+        kb = (breaks - self._t0_s) * self._fs_fine_true / chosen  # in global node numbers
+        # interval m (nodes m .. m + 1) is computed on the internal grid when its stencil, nodes
+        # m - 1 .. m + 2, holds a breakpoint (one node of margin for the rounding of kb)
+        lo, hi = np.floor(kb) - 2, np.ceil(kb) + 1
+        order = np.argsort(lo)
+        self._node_breaks = (lo[order], hi[order])
+        self._node_breaks_end = float(np.max(hi)) if hi.size else -math.inf
 
     def checkpoint(self) -> Checkpoint:
         """The carried state at the next block boundary (a copy: later blocks do not change
@@ -709,37 +796,42 @@ class Simulation:
         bf = nb * d
         self.samples_computed += nb
         key = self._key_base + j
-        fine_idx = j * self._fine_block + np.arange(bf)
-        t_fine = self._t0_s + fine_idx / self._fs_fine_true
-        q_fine, omega_s, f_s = self._kinematics(t_fine)
-        a_n, v_n, p_n = self._nav
-        temp = cfg.temperature.at(t_fine)
-        dtemp = temp - self.temp0_degc
-        gyro, accel = self._sensors(key, omega_s, f_s, dtemp)
         index0 = j * self.block_samples
         g_add = a_add = None
         rec = cfg.imu.recording
         if rec is not None:
             a_add, g_add = rec.playback(self._playback_offset, index0, nb)
-        _check_finite(index0, (("q_nb", q_fine), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
-                               ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
         want = self.fields
         compiled = self.engine == "compiled"
-        if d == 1:
-            def keep(x: Array) -> Array:
-                return x
-        else:  # copies: a kept view would hold the whole internal-rate array
-            def keep(x: Array) -> Array:
-                return np.ascontiguousarray(x[::d])
-        temp_out = keep(temp)
         white = None
         if self._white_in_sampler:
             white = SamplerWhite(
                 gyro_rng=KeyedStream(block_key(_STREAM_GYRO + 1, key, self.seed)),
                 accel_rng=KeyedStream(block_key(_STREAM_ACCEL + 1, key, self.seed)),
                 gyro_sigma=self._white_sigma[0], accel_sigma=self._white_sigma[1])
-        dig, self._sampler_state = cfg.sampling.digitise(
-            self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled, white=white)
+        keep: Callable[[Array], Array]
+        if self.node_spacing is not None:
+            t_fine, q_fine, omega_s, f_s, temp_out, dig, keep = self._node_block(
+                j, bf, key, index0, g_add, a_add, white)
+        else:
+            fine_idx = j * self._fine_block + np.arange(bf)
+            t_fine = self._t0_s + fine_idx / self._fs_fine_true
+            q_fine, omega_s, f_s = self._kinematics(t_fine)
+            temp = cfg.temperature.at(t_fine)
+            dtemp = temp - self.temp0_degc
+            gyro, accel = self._sensors(key, omega_s, f_s, dtemp)
+            _check_finite(index0, (("q_nb", q_fine), ("omega_true_rad_s", omega_s), ("f_true_m_s2", f_s),
+                                   ("temp_degc", temp), ("gyro_rad_s", gyro), ("accel_m_s2", accel)))
+            if d == 1:
+                def keep(x: Array) -> Array:
+                    return x
+            else:  # copies: a kept view would hold the whole internal-rate array
+                def keep(x: Array) -> Array:
+                    return np.ascontiguousarray(x[::d])
+            temp_out = keep(temp)
+            dig, self._sampler_state = cfg.sampling.digitise(
+                self._sampler_state, gyro, accel, g_add, a_add, temp_out, compiled=compiled, white=white)
+        a_n, v_n, p_n = self._nav
         self._block_index += 1
         idx = index0 + np.arange(nb)
         q = euler = None
@@ -793,6 +885,105 @@ class Simulation:
         )
         remaining = self.n_samples - index0
         return block if remaining >= nb else block.slice(0, remaining)
+
+    def _node_block(
+        self, j: int, bf: int, key: int, index0: int, g_add: Array | None, a_add: Array | None,
+        white: SamplerWhite | None,
+    ) -> tuple[Array, Array | None, Array, Array, Array, DigitalOut, Callable[[Array], Array]]:
+        """The node path's block (ADR 0013; sim_core/chip/nodes.py): the motion, temperature and
+        error model at the block's nodes (and on the internal grid in the intervals next to a
+        breakpoint), the slow terms at their own samples, and the chain's exact filtering of
+        their interpolation. Returns the node instants, attitude, true signals and the output
+        temperature, the digitised outputs, and how a node array is read at the outputs."""
+        from sim_core import kernels
+        from sim_core.chip import nodes
+
+        cfg, h, r = self.config, self.node_spacing, self._ratio
+        assert h is not None
+        n_int = bf // h
+        m0 = j * self._fine_block // h  # the block's first node, global
+        t_nodes = self._t0_s + ((m0 + np.arange(-1, n_int + 2)) * h) / self._fs_fine_true
+        want_q = bool(self.fields & {"q_nb", "euler_rad"}) or self._want_mag
+        q, w, f = self._fused(t_nodes, want_q)
+        temp = cfg.temperature.at(t_nodes)
+        vg, va = self._node_model(kernels, w, f, temp - self.temp0_degc, 1)
+        ex = self._exact_intervals(m0, n_int)
+        if not ex.shape[0]:  # most blocks: no breakpoint near (shared read-only arrays)
+            exact, xg, xa = _no_exact(n_int), _NO_SLOW, _NO_SLOW
+        else:  # runs of consecutive intervals, each a uniform grid for the kinematics
+            exact = np.full(n_int, -1, dtype=np.int64)
+            exact[ex] = np.arange(ex.shape[0])
+            xg, xa = np.empty((ex.shape[0] * h, 3)), np.empty((ex.shape[0] * (h // r), 3))
+            cuts = np.flatnonzero(np.diff(ex) != 1) + 1
+            for run in np.split(ex, cuts):
+                lo = int(run[0])
+                idx = j * self._fine_block + lo * h + np.arange(run.shape[0] * h)
+                t_run = self._t0_s + idx / self._fs_fine_true
+                _, w_run, f_run = self._fused(t_run, False)
+                g_run, a_run = self._node_model(kernels, w_run, f_run,
+                                                cfg.temperature.at(t_run) - self.temp0_degc, r)
+                e0 = int(exact[lo])
+                xg[e0 * h:(e0 + run.shape[0]) * h] = g_run
+                xa[e0 * (h // r):(e0 + run.shape[0]) * (h // r)] = a_run
+        slow_g, self._gyro_state = self._slow_noise(kernels, self._gyro_noise, self._gyro_terms,
+                                                    self._gyro_state, key, bf)
+        slow_a, self._accel_state = self._slow_noise(kernels, self._accel_noise, self._accel_terms,
+                                                     self._accel_state, key, bf // r)
+        _check_finite(index0, (("q_nb", q), ("omega_true_rad_s", w), ("f_true_m_s2", f), ("temp_degc", temp),
+                               ("gyro_rad_s", vg), ("accel_m_s2", va), ("gyro_rad_s", xg),
+                               ("accel_m_s2", xa)))
+        every = self._decim // h
+
+        def keep(x: Array) -> Array:  # node m at row m + 1; outputs at every ``every``-th node
+            return np.ascontiguousarray(x[1:n_int + 1:every])
+
+        gyro = nodes.NodeSignal(v=vg, exact=exact, xe=xg, slow=slow_g[0], slow_prev=slow_g[1],
+                                slow_decimation=self._gyro_noise.slow_decimation)
+        accel = nodes.NodeSignal(v=va, exact=exact, xe=xa, slow=slow_a[0], slow_prev=slow_a[1],
+                                 slow_decimation=self._accel_noise.slow_decimation)
+        temp_out = keep(temp)
+        dig, self._sampler_state = cfg.sampling.digitise_nodes(  # type: ignore[attr-defined]
+            self._sampler_state, gyro, accel, h, g_add, a_add, temp_out, white=white,
+            compiled=self.engine == "compiled")
+        self._nav = (_zeros3(t_nodes.shape[0]), None, None)
+        return t_nodes, (q if want_q else None), w, f, temp_out, dig, keep
+
+    def _node_model(self, kernels: Any, w: Array, f: Array, dtemp: Array, stride: int) -> tuple[Array, Array]:
+        """The error model without noise (kernels.errors_and_noise with no noise terms): the gyro
+        at every sample of ``w``, the accel at every ``stride``-th of ``f`` (the accel's grid)."""
+        outs = []
+        for terms, x, st in ((self._gyro_terms, w, 1), (self._accel_terms, f, stride)):
+            n = x.shape[0] // st
+            out = np.empty((n, 3))
+            t = terms
+            kernels.errors_and_noise(out, x, f, st, t.m, t.c2, t.k1, t.k_t, t.b1, t.b_t, t.g_sens, dtemp,
+                                     _NO_WHITE, t.ws, _NO_E_SLOW, _NO_SLOW, _NO_PHI, _NO_WALK, _NO_SLOW, 1)
+            outs.append(out)
+        return outs[0], outs[1]
+
+    def _slow_noise(self, kernels: Any, noise: NoiseGenerator, terms: _SensorTerms, state: tuple[Array, ...],
+                    key: int, n: int) -> tuple[tuple[Array, Array], tuple[Array, ...]]:
+        """The slow terms' sums at the slow samples of a block of ``n`` samples and their sum
+        before it (kernels.slow_sums, the draws of the internal path), and the new state."""
+        _, slow_e = noise.draws(key, n, self.seed)
+        k_terms = slow_e.shape[1]
+        st = np.array(state, dtype=np.float64).reshape(k_terms, 3)
+        slow, last = np.zeros((n // noise.slow_decimation, 3)), np.zeros(3)
+        kernels.slow_sums(slow_e, terms.c_slow, terms.phi, terms.walk, st, slow, last)
+        return (slow, last), tuple(st)  # rows of a fresh array: nothing else writes to it
+
+    def _exact_intervals(self, m0: int, n_int: int) -> NDArray[np.int64]:
+        """The block's intervals (local, sorted) computed on the internal grid: those whose
+        stencil holds a breakpoint (:meth:`_plan_nodes`)."""
+        if m0 > self._node_breaks_end:  # past the last breakpoint (most blocks of a run)
+            return _NO_INTERVALS
+        lo, hi = self._node_breaks
+        sel = (hi >= m0) & (lo <= m0 + n_int - 1)
+        if not np.any(sel):
+            return np.zeros(0, dtype=np.int64)
+        parts = [np.arange(max(int(a), m0), min(int(b), m0 + n_int - 1) + 1) for a, b in zip(lo[sel], hi[sel],
+                                                                                          strict=True)]
+        return (np.unique(np.concatenate(parts)) - m0).astype(np.int64)
 
     def _magnetometer(self, key: int, q_nb: Array | None, nb: int
                       ) -> tuple[Array, Array, NDArray[np.int16], NDArray[np.bool_], Array]:
@@ -909,6 +1100,27 @@ def _compiled_sensor(
 
 
 _NO_WHITE = np.zeros((0, 3))
+
+
+@functools.lru_cache(maxsize=8)
+def _no_exact(n: int) -> NDArray[np.int64]:
+    """An (n,) array of -1, shared: a node-path block with no interval on the internal grid (the
+    kernels only read it; writable, so they keep the signature warm() compiled)."""
+    return np.full(n, -1, dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=8)
+def _zeros3(n: int) -> Array:
+    """A read-only (n, 3) zero array (the node path's navigation acceleration, per block)."""
+    z = np.zeros((n, 3))
+    z.setflags(write=False)
+    return z
+
+_NO_SLOW = np.zeros((0, 3))
+_NO_E_SLOW = np.zeros((0, 0, 3))  # no slow terms' normals (errors_and_noise reads none)
+_NO_INTERVALS = np.zeros(0, dtype=np.int64)
+_NO_PHI = np.zeros(0)
+_NO_WALK = np.zeros(0, dtype=np.bool_)
 
 
 def run(config: SimulationConfig, *, seed: int, engine: Engine = "compiled",

@@ -28,19 +28,27 @@ and, under ``"auto"``, the one taken where few internal samples are dropped: the
 output-rate draw's per-sample recursion costs more than the vectorised filter (measured, one
 process, 30 s runs: 141 against 81 ms at decimation 1, 67 against 59 at 8, 9 against 9 at 10,
 49 against 54 at 80).
+
+The motion (``motion_sampling="auto"``, the default): where the chain is linear, a node spacing
+fits its decimation and the motion is analytic, the simulation evaluates the deterministic input
+only at nodes (the white noise then at the outputs, at any decimation) and the chain filters the
+cubic between them exactly (:meth:`Mpu6050Chain.digitise_nodes`,
+sim_core/chip/nodes.py, docs/adr/0013-chain-motion-at-nodes.md); ``"internal"`` keeps every
+internal sample (the reference).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property, lru_cache
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_core.chip import dlpf, mpu6500_dlpf
+from sim_core.chip import chain_kernels, dlpf, mpu6500_dlpf, nodes
+from sim_core.chip.nodes import NodeSignal
 from sim_core.chip.spec import MPU6050, ChipSpec
 from sim_core.normals import KeyedStream
 from sim_core.numerics import discrete_lyapunov
@@ -51,10 +59,18 @@ DEG = math.pi / 180.0
 G0 = 9.80665  # the chip's "g" for LSB/g: standard gravity
 MAX_CLOCK_ERROR_PPM = 50_000.0  # +/-5 %; the datasheet's +/-1 % fits well inside
 WhiteNoise = Literal["auto", "output", "internal"]
+MotionSampling = Literal["auto", "nodes", "internal"]
+"""Where the chain's deterministic input (motion, error model, temperature) is evaluated:
+``nodes`` every few internal samples with the DLPF's exact response to the cubic between them
+(sim_core/chip/nodes.py, ADR 0013), ``internal`` at every internal sample (the reference),
+``auto`` (the default) the node path where the simulation finds it within its error bound."""
 OUTPUT_DRAW_MIN_DECIMATION = 16
 """``white_noise="auto"`` draws the white noise at the output samples (ADR 0007) when the chain
 keeps one internal sample in at least this many (e.g. DLPF_CFG 0 at 100 Hz: 80), else at the
-internal rate: the break-even measured near 10 (the module docstring)."""
+internal rate: alone, the output-rate draw measured 0.59x the internal one at decimation 1,
+0.86 at 8, 0.96 at 10, 0.98-1.00 from 16 to 80 (bench/bench_chain_paths.py, ADR 0007 "Revised
+(2026-12-17, second)"). Where the motion is taken at nodes (ADR 0013), the simulation draws it
+at the outputs whatever the decimation: the two together measured 1.5x at 8 and 10."""
 """Where the chain's white noise is drawn: ``output`` at the kept samples, exact in
 distribution (the default); ``internal``: at the internal rate, then filtered (the reference)."""
 
@@ -200,9 +216,10 @@ def quantise(x_lsb: Array, step_lsb: int = 1) -> NDArray[np.int16]:
     (docs/chip.md, "Output step"). The error is uniform, of variance ``step_lsb^2 / 12``.
     """
     lo, hi = output_limits(step_lsb)
-    if step_lsb == 1:
-        return np.clip(np.rint(x_lsb), lo, hi).astype(np.int16)
-    return np.clip(np.rint(x_lsb / step_lsb) * step_lsb, lo, hi).astype(np.int16)
+    y = np.rint(x_lsb) if step_lsb == 1 else np.rint(x_lsb / step_lsb) * step_lsb
+    # np.clip's bits by two ufuncs in place (np.clip's Python layer was ~5 us per call, 3 per block)
+    np.minimum(np.maximum(y, lo, out=y), hi, out=y)
+    return y.astype(np.int16)
 
 
 SaturationMode = Literal["output", "front_end"]
@@ -276,9 +293,23 @@ def adc(
     temp_degc: Array,
     gyro_lsb_per_rad_s: float,
     accel_lsb_per_m_s2: float,
+    *,
+    compiled: bool = False,
 ) -> DigitalOut:
-    """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts."""
+    """Output-rate signals (plus any recorded noise) to counts, and back to SI from the counts.
+    ``compiled`` (and 1-LSB output steps): both sensors in one pass of
+    ``chain_kernels.adc_counts``, the same arithmetic (the node path, ADR 0013)."""
     g, a = add_output_noise(gyro_rad_s, accel_m_s2, gyro_add_rad_s, accel_add_m_s2)
+    if compiled and spec.gyro_output_step_lsb == 1 and spec.accel_output_step_lsb == 1 and g.shape == a.shape:
+        lo, hi = output_limits(1)
+        g_lsb, a_lsb = np.empty_like(g), np.empty_like(a)
+        gc, ac = np.empty(g.shape, dtype=np.int16), np.empty(a.shape, dtype=np.int16)
+        g_si, a_si = np.empty_like(g), np.empty_like(a)
+        chain_kernels.adc_counts(g, a, gyro_lsb_per_rad_s, accel_lsb_per_m_s2, float(lo), float(hi),
+                                 g_lsb, a_lsb, gc, ac, g_si, a_si)
+        tc = quantise(spec.temp_counts(temp_degc))
+        return DigitalOut(gyro_rad_s=g_si, accel_m_s2=a_si, gyro_counts=gc, accel_counts=ac, temp_counts=tc,
+                          gyro_pre_adc_lsb=g_lsb, accel_pre_adc_lsb=a_lsb)
     g_lsb, a_lsb = g * gyro_lsb_per_rad_s, a * accel_lsb_per_m_s2
     gc, ac = quantise(g_lsb, spec.gyro_output_step_lsb), quantise(a_lsb, spec.accel_output_step_lsb)
     tc = quantise(spec.temp_counts(temp_degc))
@@ -296,6 +327,7 @@ class Mpu6050Chain:
     spec: ChipSpec = MPU6050
     white_noise: WhiteNoise = "auto"
     saturation: Saturation = field(default_factory=Saturation)
+    motion_sampling: MotionSampling = "auto"
 
     def __post_init__(self) -> None:
         e = self.clock_error_ppm
@@ -303,6 +335,9 @@ class Mpu6050Chain:
             raise ValueError(f"clock_error_ppm must be within +/-{MAX_CLOCK_ERROR_PPM:g}, got {e!r}")
         if self.white_noise not in ("auto", "output", "internal"):
             raise ValueError(f"white_noise must be 'auto', 'output' or 'internal', got {self.white_noise!r}")
+        if self.motion_sampling not in ("auto", "nodes", "internal"):
+            raise ValueError(
+                f"motion_sampling must be 'auto', 'nodes' or 'internal', got {self.motion_sampling!r}")
 
     @property
     def white_noise_in_sampler(self) -> bool:
@@ -311,16 +346,24 @@ class Mpu6050Chain:
         front-end clip: clipping signal plus noise before the DLPF is not linear, so the noise
         must be there, at the internal rate, to be clipped with it (ADR 0007's draw needs a
         linear path). ``"auto"``: where the chain keeps one internal sample in at least
-        :data:`OUTPUT_DRAW_MIN_DECIMATION`."""
+        :data:`OUTPUT_DRAW_MIN_DECIMATION` (and, decided by the simulation, wherever the motion
+        is taken at nodes: :attr:`output_white_allowed`, ADR 0013)."""
         if self.saturation.mode != "output" or self.white_noise == "internal":
             return False
         return self.white_noise == "output" or self.decimation >= OUTPUT_DRAW_MIN_DECIMATION
 
     @property
+    def output_white_allowed(self) -> bool:
+        """Whether the white noise may be drawn at the output samples (the chain is linear:
+        no front-end clip, and ``white_noise`` is not "internal"): the node path's condition
+        (ADR 0013), which then draws it there at any decimation."""
+        return self.saturation.mode == "output" and self.white_noise != "internal"
+
+    @property
     def gyro_rate_hz(self) -> float:
         return self.settings.gyro_rate_hz
 
-    @property
+    @cached_property  # per block on the node path: the settings' lookups cost ~us each
     def accel_ratio(self) -> int:
         return int(round(self.settings.gyro_rate_hz / self.settings.accel_rate_hz))
 
@@ -336,19 +379,19 @@ class Mpu6050Chain:
     def white_bandwidths_hz(self) -> tuple[float | None, float | None]:
         return (None, None)
 
-    @property
+    @cached_property
     def gyro_filter(self) -> dlpf.DigitalFilter:
         return self.settings.gyro_filter
 
-    @property
+    @cached_property
     def accel_filter(self) -> dlpf.DigitalFilter:
         return self.settings.accel_filter
 
-    @property
+    @cached_property
     def gyro_lsb_per_rad_s(self) -> float:
         return self.spec.gyro_lsb(self.settings.fs_sel) / DEG
 
-    @property
+    @cached_property
     def accel_lsb_per_m_s2(self) -> float:
         return self.spec.accel_lsb(self.settings.afs_sel) / G0
 
@@ -413,24 +456,31 @@ class Mpu6050Chain:
         ``state``: the two filters' noise states ((n, 3) each), None on the first block
         (then drawn stationary from the block's own generators, before the block's draws).
         """
-        d, r = self.decimation, self.accel_ratio
-        k = np.arange(n_gyro // d, dtype=np.int64) * d
+        plans = self._white_plans.get(n_gyro)
+        if plans is None:  # once per block length (a run has one or two): the kept samples' events
+            d, r = self.decimation, self.accel_ratio
+            k = np.arange(n_gyro // d, dtype=np.int64) * d
+            plans = (_white_plan(self.gyro_filter, k.tobytes(), n_gyro),
+                     _white_plan(self.accel_filter, (k // r).tobytes(), n_gyro // r))
+            self._white_plans[n_gyro] = plans
         outs: list[Array | None] = []
         new_state: list[Array | None] = []
-        sensors: tuple[tuple[dlpf.DigitalFilter, KeyedStream, Array, NDArray[np.int64], int], ...] = (
-            (self.gyro_filter, white.gyro_rng, white.gyro_sigma, k, n_gyro),
-            (self.accel_filter, white.accel_rng, white.accel_sigma, k // r, n_gyro // r))
-        for i, (filt, rng, sigma, keep, n_int) in enumerate(sensors):
-            sig = np.asarray(sigma, dtype=np.float64)
-            if not np.any(sig):
+        for i, (filt, rng, sigma) in enumerate(((self.gyro_filter, white.gyro_rng, white.gyro_sigma),
+                                                (self.accel_filter, white.accel_rng, white.accel_sigma))):
+            if not sigma.any():
                 outs.append(None)
                 new_state.append(None)
                 continue
             s = None if state is None else state[i]
-            y, s = decimated_white_of(filt, keep, n_int, sig, s, rng, compiled=compiled)
+            y, s = _decimated_white_planned(filt, plans[i], sigma, s, rng, compiled=compiled)
             outs.append(y)
             new_state.append(s)
         return outs[0], outs[1], (new_state[0], new_state[1])
+
+    @cached_property
+    def _white_plans(self) -> dict[int, tuple[Any, Any]]:
+        """:meth:`output_white`'s event plans by block length (internal gyro samples)."""
+        return {}
 
     def digitise(
         self,
@@ -463,6 +513,36 @@ class Mpu6050Chain:
             new_state = (*filt_state, *noise_state)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
                    self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), new_state
+
+    def digitise_nodes(
+        self, state: Any, gyro: NodeSignal, accel: NodeSignal, spacing: int, gyro_add_rad_s: Array | None,
+        accel_add_m_s2: Array | None, temp_degc: Array, *, white: SamplerWhite | None, compiled: bool,
+    ) -> tuple[DigitalOut, Any]:
+        """:meth:`digitise` for the node path (sim_core/chip/nodes.py, ADR 0013): each sensor's
+        node signal through its filter's exact interval response, ``spacing`` internal gyro
+        samples per node (``spacing / accel_ratio`` accel samples), then the output-rate white
+        noise and the ADC as :meth:`digitise`. State: the two filters' state-space states
+        (:func:`nodes.node_filter`'s pairs), then the noise states."""
+        d, r = self.decimation, self.accel_ratio
+        filt_state = None if state is None else state[:2]
+        outs: list[Array] = []
+        new_state: list[Any] = []
+        for i, (filt, sig, k) in enumerate(((self.gyro_filter, gyro, 1), (self.accel_filter, accel, r))):
+            prior = None if filt_state is None else filt_state[i]
+            y, s = nodes.node_filter(filt, sig, spacing // k, d // k, prior)
+            outs.append(y)
+            new_state.append(s)
+        g, a = outs
+        out_state: Any = tuple(new_state)
+        if white is not None:
+            noise_state = None if state is None or len(state) < 4 else state[2:]
+            gn, an, noise_state = self.output_white(noise_state, white, gyro.exact.shape[0] * spacing,
+                                                    compiled=compiled)
+            g = g if gn is None else g + gn
+            a = a if an is None else a + an
+            out_state = (*new_state, *noise_state)
+        return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
+                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2, compiled=compiled), out_state
 
 
 FAST_PATH_MAX_CORRELATION = 0.05
@@ -664,6 +744,21 @@ def decimated_white_reference(z: Array, kind: NDArray[np.int64], phi: Array, roo
     return y, after[-1].copy()
 
 
+@lru_cache(maxsize=64)
+def _white_plan(filt: dlpf.DigitalFilter, keep: bytes, n_internal: int
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], Array, Array]:
+    """The events of a block's kept samples (``keep``: the int64 array's bytes) and their gap
+    models: ``(inverse, kind, phi, root)`` (:func:`white_events`, :func:`white_gap_model_of`).
+    Cached: every full block of a run has the same kept samples (it was ~40 % of a node-path
+    block's time, measured, ADR 0013)."""
+    inverse, gaps = white_events(np.frombuffer(keep, dtype=np.int64), n_internal)
+    classes, kind = np.unique(gaps, return_inverse=True)
+    models = [white_gap_model_of(filt, int(g)) for g in classes]
+    # shared by every block of a run and only read; left writable so the kernel keeps the
+    # signature kernels.warm() compiles (a read-only array is another numba specialisation)
+    return inverse, kind.astype(np.int64), np.stack([m[0] for m in models]), np.stack([m[1] for m in models])
+
+
 def decimated_white(
     dlpf_cfg: int, sensor: dlpf.Sensor, keep: NDArray[np.int64], n_internal: int, sigma: Array,
     state: Array | None, rng: np.random.Generator | KeyedStream, *, compiled: bool,
@@ -684,23 +779,26 @@ def decimated_white_of(
     Draws from ``rng``: the initial state (n, 3) on the first block, then (E, n + 1, 3),
     E the distinct kept samples, in time order (so a shorter block's draws are a prefix).
     """
+    keep = np.ascontiguousarray(keep, dtype=np.int64)
+    return _decimated_white_planned(filt, _white_plan(filt, keep.tobytes(), n_internal), sigma, state, rng,
+                                    compiled=compiled)
+
+
+def _decimated_white_planned(
+    filt: dlpf.DigitalFilter, plan: tuple[NDArray[np.int64], NDArray[np.int64], Array, Array], sigma: Array,
+    state: Array | None, rng: np.random.Generator | KeyedStream, *, compiled: bool,
+) -> tuple[Array, Array]:
+    """:func:`decimated_white_of` with the block's events already planned (:func:`_white_plan`)."""
     a, _, c, _, p_root = white_noise_model_of(filt)
     n = a.shape[0]
     if state is None:
         state = (p_root @ rng.standard_normal((n, 3))) * sigma
-    inverse, gaps = white_events(keep, n_internal)
-    classes, kind = np.unique(gaps, return_inverse=True)
-    models = [white_gap_model_of(filt, int(g)) for g in classes]
-    phi = np.stack([m[0] for m in models])
-    root = np.stack([m[1] for m in models])
-    kind = kind.astype(np.int64)
-    z = rng.standard_normal((gaps.shape[0], n + 1, 3))
+    inverse, kind, phi, root = plan
+    z = rng.standard_normal((kind.shape[0], n + 1, 3))
     if compiled:
-        from sim_core.chip import chain_kernels
-
         s = np.array(state, dtype=np.float64)  # a copy: the kernel updates it in place
-        y = np.empty((gaps.shape[0], 3))
+        y = np.empty((kind.shape[0], 3))
         chain_kernels.decimated_white(z, kind, phi, root, c, sigma, s, y)
     else:
         y, s = decimated_white_reference(z, kind, phi, root, c, sigma, np.asarray(state, dtype=np.float64))
-    return y[inverse], s
+    return (y if inverse.shape[0] == kind.shape[0] else y[inverse]), s
