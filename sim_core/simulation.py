@@ -50,7 +50,7 @@ Engine = Literal["compiled", "numpy"]
 ``numpy``: the readable reference path the kernels are tested against."""
 
 FINE_BLOCK_TARGET = 2048  # internal samples per generation block, about (ADR 0001, "Revised": measured)
-FINE_BLOCK_MAX = 10_240  # internal samples a decimating block holds at most, where it can (ADR 0007)
+FINE_BLOCK_MAX = 40_960  # internal samples a decimating block holds at most, where it can (ADR 0007, 0013)
 
 
 def block_samples(decimation: int) -> int:
@@ -59,9 +59,9 @@ def block_samples(decimation: int) -> int:
     Part of the reproducibility contract (the random keys are per block): a multiple of 512
     near ``FINE_BLOCK_TARGET / decimation``, at least 512, so every internal grid (gyro,
     accel at 1/8 of it, slow noise at 1/64) has whole samples in every block; except that a
-    block of more than ``FINE_BLOCK_MAX`` internal samples (decimation > 20) is cut to the
+    block of more than ``FINE_BLOCK_MAX`` internal samples (decimation > 80) is cut to the
     largest multiple of ``512 / gcd(512, decimation)`` (whole samples on every grid, still)
-    within it: 128 outputs at DLPF_CFG 0 -> 100 Hz (10 240 internal samples, not 40 960).
+    within it: 512 outputs at DLPF_CFG 0 -> 100 Hz (40 960 internal samples; ADR 0013, "Revised").
     """
     base = max(512, (FINE_BLOCK_TARGET // decimation) // 512 * 512)
     if base * decimation <= FINE_BLOCK_MAX:

@@ -268,7 +268,7 @@ def test_stream_equals_batch_bit_for_bit_and_a_short_run_is_a_prefix():
 
 
 def test_checkpoint_resumes_the_node_path_exactly():
-    cfg = _cfg(Mpu6050Chain(settings=S100), BENCH_MOTION, 6.0)
+    cfg = _cfg(Mpu6050Chain(settings=S100), BENCH_MOTION, 12.0)  # 1 200 outputs: blocks of 512, 512, 176
     whole = run(cfg, seed=2)
     sim = Simulation(cfg, seed=2)
     first = [sim.read_block(), sim.read_block()]

@@ -205,10 +205,12 @@ def test_bad_seed_and_duration():
 def test_block_sizes():
     # part of the reproducibility contract: changing them changes every seeded result
     # (ADR 0001, "Revised": 2 048 internal samples since model 0.2.0)
-    assert [block_samples(d) for d in (1, 2, 8, 80, 256)] == [2048, 1024, 512, 128, 40]
-    # (ADR 0007, model 0.3.0: at most ~10 240 internal samples where the grids allow, so a
-    # DLPF_CFG 0 -> 100 Hz block holds 1.5 MB of internal-rate arrays instead of 6 MB)
-    assert [block_samples(d) for d in (20, 40, 81, 100)] == [512, 256, 512, 128]
+    assert [block_samples(d) for d in (1, 2, 8, 80, 256)] == [2048, 1024, 512, 512, 160]
+    # (ADR 0007, model 0.3.0: at most ~10 240 internal samples where the grids allow; ADR
+    # 0013, "Revised", model 0.4.0: ~40 960, 512 outputs at DLPF_CFG 0 -> 100 Hz, since the
+    # motion at nodes holds no internal-rate arrays and its per-block cost made 128-output
+    # blocks 1.7x slower; the internal grid's fallback holds 6 MB a block again)
+    assert [block_samples(d) for d in (20, 40, 81, 100, 160)] == [512, 512, 512, 384, 256]
     # a short last block is rounded up to whole slow-noise samples on both internal grids:
     # 64 internal samples per slow sample, the accel grid 8x coarser at DLPF_CFG 0
     pairs = ((1, 1), (8, 8), (80, 8), (1, 8), (3, 1))
