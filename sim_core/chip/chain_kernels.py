@@ -109,6 +109,24 @@ def node_filter(v: np.ndarray, exact: np.ndarray, xe: np.ndarray, h: int, every:
 
 
 @kernel
+def _slow_interval(slow: np.ndarray, slow_prev: np.ndarray, si: int, ad: np.ndarray, w_prev: np.ndarray,
+                   w_cur: np.ndarray, state: np.ndarray, s_new: np.ndarray) -> None:
+    """The state (n, 3) over slow interval ``si`` (its line from slow sample ``si - 1``, or
+    ``slow_prev``, to ``si``): ``s <- A^d s + prev S_0 + cur S_1``, in place (``s_new`` scratch)."""
+    n = state.shape[0]
+    for j in range(3):
+        pv = slow_prev[j] if si == 0 else slow[si - 1, j]
+        cu = slow[si, j]
+        for r in range(n):
+            acc = w_prev[r] * pv + w_cur[r] * cu
+            for q in range(n):
+                acc += ad[r, q] * state[q, j]
+            s_new[r, j] = acc
+        for r in range(n):
+            state[r, j] = s_new[r, j]
+
+
+@kernel
 def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: np.ndarray, dd: float,
                 ad: np.ndarray, w_prev: np.ndarray, w_cur: np.ndarray, apow: np.ndarray, p_prev: np.ndarray,
                 p_cur: np.ndarray, state: np.ndarray, out: np.ndarray) -> None:
@@ -129,16 +147,7 @@ def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: n
         i = k * step
         si = i // d
         while done < si:
-            for j in range(3):
-                pv = slow_prev[j] if done == 0 else slow[done - 1, j]
-                cu = slow[done, j]
-                for r in range(n):
-                    acc = w_prev[r] * pv + w_cur[r] * cu
-                    for q in range(n):
-                        acc += ad[r, q] * state[q, j]
-                    s_new[r, j] = acc
-                for r in range(n):
-                    state[r, j] = s_new[r, j]
+            _slow_interval(slow, slow_prev, done, ad, w_prev, w_cur, state, s_new)
             done += 1
         o = i - si * d
         fr = (o + 1) / d
@@ -153,16 +162,7 @@ def slow_filter(slow: np.ndarray, slow_prev: np.ndarray, d: int, step: int, c: n
                 y += c[r] * acc
             out[k, j] += y
     for si in range(done, ms):
-        for j in range(3):
-            pv = slow_prev[j] if si == 0 else slow[si - 1, j]
-            cu = slow[si, j]
-            for r in range(n):
-                acc = w_prev[r] * pv + w_cur[r] * cu
-                for q in range(n):
-                    acc += ad[r, q] * state[q, j]
-                s_new[r, j] = acc
-            for r in range(n):
-                state[r, j] = s_new[r, j]
+        _slow_interval(slow, slow_prev, si, ad, w_prev, w_cur, state, s_new)
 
 
 @kernel
