@@ -445,7 +445,6 @@ class MotionShare:
     def __init__(self, size: int = 32) -> None:
         self.size = size
         self._items: OrderedDict[tuple[Any, ...], tuple[Any, tuple[Array, Array, Array]]] = OrderedDict()
-        self._zeros: dict[int, Array] = {}
         self._lock = threading.Lock()
         self.hits = self.misses = 0
 
@@ -467,19 +466,9 @@ class MotionShare:
                 self._items.popitem(last=False)
         return arrays
 
-    def zeros(self, n: int) -> Array:
-        """A read-only (n, 3) zero array (the fused path's navigation acceleration)."""
-        z = self._zeros.get(n)
-        if z is None:
-            z = np.zeros((n, 3))
-            z.setflags(write=False)
-            self._zeros[n] = z
-        return z
-
     def clear(self) -> None:
         with self._lock:
             self._items.clear()
-            self._zeros.clear()
 
 
 MOTION_SHARE = MotionShare()
@@ -743,7 +732,7 @@ class Simulation:
                 key = (id(cfg.motion), float(cfg.environment.g_n_m_s2[2]), self._t0_s, self._fs_fine_true,
                        self._fine_block, self._block_index, n, want_q)
                 q, w, f = share.get(cfg.motion, key, lambda: self._fused(t_fine, want_q))
-                self._nav = (share.zeros(n), None, None)
+                self._nav = (_zeros3(n), None, None)
             return (q if want_q else None), w, f
         kin: Kinematics
         kin, self._motion_state = cfg.motion.evaluate(t_fine, self._motion_state, self._needs_alpha)
@@ -1111,7 +1100,8 @@ def _no_exact(n: int) -> NDArray[np.int64]:
 
 @functools.lru_cache(maxsize=8)
 def _zeros3(n: int) -> Array:
-    """A read-only (n, 3) zero array (the node path's navigation acceleration, per block)."""
+    """A read-only (n, 3) zero array, shared: the navigation acceleration of the fused
+    kinematics' blocks (shared motion and the node path: no linear motion there)."""
     z = np.zeros((n, 3))
     z.setflags(write=False)
     return z
