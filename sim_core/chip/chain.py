@@ -503,16 +503,21 @@ class Mpu6050Chain:
         else:
             g, a, filt_state = self.filter_blocks(filt_state, gyro_rad_s, accel_m_s2)
             g, a = self.decimate(g, a)
-        new_state: Any = filt_state
-        if white is not None:
-            noise_state = None if state is None or len(state) < 4 else state[2:]
-            gn, an, noise_state = self.output_white(noise_state, white, gyro_rad_s.shape[0],
-                                                    compiled=compiled)
-            g = g if gn is None else g + gn
-            a = a if an is None else a + an
-            new_state = (*filt_state, *noise_state)
+        g, a, new_state = self._add_white(state, filt_state, g, a, white, gyro_rad_s.shape[0], compiled)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
                    self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), new_state
+
+    def _add_white(self, state: Any, filt_state: Any, g: Array, a: Array, white: SamplerWhite | None,
+                   n_gyro: int, compiled: bool) -> tuple[Array, Array, Any]:
+        """The output-rate white noise added to the filtered outputs ``g``, ``a`` of a block of
+        ``n_gyro`` internal gyro samples when it is drawn here (``white`` given), and the
+        block's new state: the filters' (``filt_state``), then the noise states (``state[2:]``,
+        none on the first block)."""
+        if white is None:
+            return g, a, filt_state
+        noise_state = None if state is None or len(state) < 4 else state[2:]
+        gn, an, noise_state = self.output_white(noise_state, white, n_gyro, compiled=compiled)
+        return (g if gn is None else g + gn), (a if an is None else a + an), (*filt_state, *noise_state)
 
     def digitise_nodes(
         self, state: Any, gyro: NodeSignal, accel: NodeSignal, spacing: int, gyro_add_rad_s: Array | None,
@@ -532,15 +537,8 @@ class Mpu6050Chain:
             y, s = nodes.node_filter(filt, sig, spacing // k, d // k, prior)
             outs.append(y)
             new_state.append(s)
-        g, a = outs
-        out_state: Any = tuple(new_state)
-        if white is not None:
-            noise_state = None if state is None or len(state) < 4 else state[2:]
-            gn, an, noise_state = self.output_white(noise_state, white, gyro.exact.shape[0] * spacing,
-                                                    compiled=compiled)
-            g = g if gn is None else g + gn
-            a = a if an is None else a + an
-            out_state = (*new_state, *noise_state)
+        g, a, out_state = self._add_white(state, tuple(new_state), outs[0], outs[1], white,
+                                          gyro.exact.shape[0] * spacing, compiled)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
                    self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2, compiled=compiled), out_state
 
