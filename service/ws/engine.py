@@ -398,19 +398,20 @@ class Stream:
         if error is not None:
             self.failed = error
         self.queue.extend(frames)
-        w = self._waiter
-        if w is not None and not w.done():
-            w.set_result(None)
+        self._wake_waiter()
         if error is not None:
             self._unpark()
 
     # --- control (receiver side) -------------------------------------------------------
 
     def _poke(self) -> None:
-        w = self._waiter
-        if w is not None and not w.done():
-            w.set_result(None)
+        self._wake_waiter()
         self._unpark()
+
+    def _wake_waiter(self) -> None:
+        """End :meth:`_sleep_until`'s sleep (new frames, a pause, a stop)."""
+        if self._waiter is not None:
+            _resolve(self._waiter)
 
     def _unpark(self, exc: BaseException | None = None) -> None:
         """Hand the stream back from the dispatcher to :meth:`run` (with ``exc`` to raise)."""
@@ -516,20 +517,25 @@ class Stream:
         await self.send_json({"type": "gap", "first_seq": a, "last_seq": upto_seq - 1, "first_sample": first,
                               "n_samples": n, "reason": "the client fell more than max_lag_s behind"})
 
-    def _account(self, seq: int, n: int, late: float) -> None:
-        """A frame sent ``late`` s after its deadline: lateness (to the app's histogram in
-        batches of ``HIST_BATCH``) and the stream's totals."""
-        if late < 0.0:
-            late = 0.0
-        self._counts[bisect.bisect_left(self._hist.buckets, late)] += 1
-        self._late_total += late
-        self._batched += 1
-        if self._batched >= HIST_BATCH:
-            self._flush_lateness()
-        self.lateness.observe(late)
+    def _account(self, seq: int, n: int, late: float | None) -> None:
+        """Frame ``seq`` (``n`` samples) sent ``late`` s after its deadline (``None``: a stream
+        paced ``max``, which has none): lateness (to the app's histogram in batches of
+        ``HIST_BATCH``), the stream's totals, and the engine asked for frames once the queue
+        is half empty."""
+        if late is not None:
+            if late < 0.0:
+                late = 0.0
+            self._counts[bisect.bisect_left(self._hist.buckets, late)] += 1
+            self._late_total += late
+            self._batched += 1
+            if self._batched >= HIST_BATCH:
+                self._flush_lateness()
+            self.lateness.observe(late)
         self._expected_seq = seq + 1
         self.frames_sent += 1
         self.samples_sent += n
+        if len(self.queue) <= self._half:
+            self._wake_engine(self, not self.queue)
 
     def _flush_lateness(self) -> None:
         if self._batched:
@@ -572,10 +578,8 @@ class Stream:
                 return None
             now = loop.time()
             self.last_sent = now
-            self._account(seq, n, now - due)
             self.dispatched += 1
-            if len(q) <= self._half:
-                self._wake_engine(self, not q)
+            self._account(seq, n, now - due)
 
     async def _park(self, due: float) -> None:
         """Leave the stream's sending to the dispatcher from ``due`` on, until it hands it back."""
@@ -592,10 +596,8 @@ class Stream:
             async with self._lock:
                 await _finish(coro, waits_on)
                 self.last_sent = self._loop.time()
-            self._account(seq, n, self.last_sent - due)
             self.sent_by_run += 1
-            if len(self.queue) <= self._half:
-                self._wake_engine(self, not self.queue)
+            self._account(seq, n, self.last_sent - due)
 
     async def run(self) -> str:
         """Send every frame on schedule; returns the end reason ('complete' or 'stopped').
@@ -661,14 +663,7 @@ class Stream:
                     now = loop.time()
                     self.last_sent = now
                 self.sent_by_run += 1
-                if realtime:
-                    self._account(seq, n, now - due)
-                else:
-                    self._expected_seq = seq + 1
-                    self.frames_sent += 1
-                    self.samples_sent += n
-                if len(q) <= self._half:
-                    self._wake_engine(self, not q)
+                self._account(seq, n, now - due if realtime else None)
         finally:
             self._flush_lateness()
         if self.stop_requested and self._expected_seq < p.n_frames:
