@@ -1,9 +1,10 @@
 """The stream engine's frame dispatcher (service/ws/engine.py ``Dispatcher``): one timer that
-sends every parked stream's due frames, and the eager stepping of a send that lets it.
+sends every parked stream's due frames through the server's synchronous ``send_nowait``, and
+hands a stream back to its own coroutine when that refuses (a full socket).
 
 In-process, on an event loop of the test's own, with the real engine, scenario conversion
-and simulation; the socket is a coroutine of the test's (the server tests of
-test_ws_streams.py run the same engine through uvicorn).
+and simulation; the socket is the test's :class:`Socket` (the server tests of
+test_ws_streams.py run the same engine through uvicorn and service/ws/server.py's protocol).
 """
 
 from __future__ import annotations
@@ -11,80 +12,11 @@ from __future__ import annotations
 import asyncio
 import json
 
-import pytest
-
 from service.metrics import Metrics
 from service.settings import Settings
-from service.ws.engine import _DONE, Stream, StreamEngine, _finish, _run_eagerly
-from service.ws.frames import decode_binary
+from service.ws.engine import Stream, StreamEngine
 from service.ws.messages import parse_start
 from service.ws.stream_session import prepare
-
-# ----------------------------------------------------------------- stepping a coroutine eagerly
-
-
-def test_a_coroutine_that_never_waits_finishes_in_the_caller():
-    done = []
-
-    async def send() -> None:
-        done.append(1)
-
-    assert _run_eagerly(send()) is _DONE and done == [1]
-
-
-def test_a_coroutine_that_waits_is_finished_by_the_awaiting_task_with_its_result_and_errors():
-    async def main() -> list[object]:
-        loop = asyncio.get_running_loop()
-        gate: asyncio.Future[int] = loop.create_future()
-        got: list[object] = []
-
-        async def send() -> None:
-            got.append("before")
-            got.append(await gate)  # the value the future resolves to reaches the coroutine
-            got.append("after")
-
-        coro = send()
-        waits_on = _run_eagerly(coro)
-        assert waits_on is gate and got == ["before"]
-        loop.call_later(0.01, gate.set_result, 7)
-        await _finish(coro, waits_on)
-
-        bad: asyncio.Future[int] = loop.create_future()
-
-        async def failing() -> None:
-            await bad
-
-        coro2 = failing()
-        w2 = _run_eagerly(coro2)
-        bad.set_exception(ConnectionError("gone"))
-        with pytest.raises(ConnectionError, match="gone"):
-            await _finish(coro2, w2)
-        return got
-
-    assert asyncio.run(main()) == ["before", 7, "after"]
-
-
-def test_cancelling_the_finishing_task_cancels_the_coroutine_inside():
-    async def main() -> list[str]:
-        loop = asyncio.get_running_loop()
-        seen: list[str] = []
-
-        async def send() -> None:
-            try:
-                await loop.create_future()  # never resolved
-            finally:
-                seen.append("cleaned up")
-
-        coro = send()
-        task = asyncio.ensure_future(_finish(coro, _run_eagerly(coro)))
-        await asyncio.sleep(0.01)
-        task.cancel()
-        with pytest.raises(asyncio.CancelledError):
-            await task
-        return seen
-
-    assert asyncio.run(main()) == ["cleaned up"]
-
 
 # ------------------------------------------------------------------------ streams through it
 
@@ -96,7 +28,33 @@ def _doc(seed: int, duration_s: float) -> dict[str, object]:
             "options": {"format": "binary", "samples_per_frame": 50}}
 
 
-async def _run_streams(n: int, duration_s: float, send_for) -> list[Stream]:
+class Socket:
+    """A connection as the stream sees it: ``send_nowait`` (the server's synchronous write,
+    refused while ``full``) and the ASGI ``send`` (waits until it is not full). Every message
+    it took is in ``got``, binary frames by their ``seq``."""
+
+    def __init__(self) -> None:
+        self.got: list[int | str] = []
+        self.nowait_sends = 0
+        self.full: asyncio.Future[None] | None = None  # not None: full until it is done
+
+    def _take(self, data: str | bytes) -> None:
+        self.got.append(int.from_bytes(data[8:12], "little") if isinstance(data, bytes) else data)
+
+    def send_nowait(self, data: str | bytes) -> bool:
+        if self.full is not None and not self.full.done():
+            return False
+        self._take(data)
+        self.nowait_sends += 1
+        return True
+
+    async def send(self, data: str | bytes) -> None:
+        if self.full is not None:
+            await self.full
+        self._take(data)
+
+
+async def _run_streams(sockets: list[Socket], duration_s: float) -> list[Stream]:
     settings, metrics = Settings(), Metrics()
     engine = StreamEngine(metrics)
 
@@ -104,7 +62,9 @@ async def _run_streams(n: int, duration_s: float, send_for) -> list[Stream]:
         scenario, options = parse_start(_doc(i, duration_s))
         plan, source, first = await engine.admit(
             lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
-        stream = Stream(plan, source, send_for(i), metrics, engine.request, engine.dispatcher())
+        sock = sockets[i]
+        stream = Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(),
+                        sock.send_nowait)
         engine.start(stream, first)
         try:
             assert await stream.run() == "complete"
@@ -112,57 +72,65 @@ async def _run_streams(n: int, duration_s: float, send_for) -> list[Stream]:
             engine.remove(stream)
         return stream
 
-    return list(await asyncio.gather(*(one(i) for i in range(n))))
+    return list(await asyncio.gather(*(one(i) for i in range(len(sockets)))))
 
 
 def test_realtime_streams_are_sent_by_the_dispatcher_in_order_and_complete():
-    got: dict[int, list[bytes]] = {}
-
-    def send_for(i: int):
-        got[i] = []
-
-        async def send(data: str | bytes) -> None:
-            assert isinstance(data, bytes)
-            got[i].append(data)
-        return send
-
-    streams = asyncio.run(_run_streams(3, 1.5, send_for))
-    for i, s in enumerate(streams):
-        frames = [decode_binary(b, [{"name": c.name, "dtype": "float64"} for c in s.plan.columns])
-                  for b in got[i]]
-        assert [f.seq for f in frames] == list(range(30))  # 1.5 s of 50 ms frames, none lost
-        assert [f.first_sample for f in frames] == [50 * k for k in range(30)]
+    sockets = [Socket() for _ in range(3)]
+    streams = asyncio.run(_run_streams(sockets, 1.5))
+    for s, sock in zip(streams, sockets, strict=True):
+        assert sock.got == list(range(30))  # 1.5 s of 50 ms frames, none lost, in order
         assert s.samples_sent == 1500 and s.lateness.n == 30
         # a stream parks once its first frame waits for its deadline, and the dispatcher sends
         # from then on: frames sent by the stream's own coroutine are the exceptions (a frame
         # found late after a hand-back on a busy machine)
         assert s.dispatched > 0 and s.dispatched + s.sent_by_run == 30
+        assert sock.nowait_sends == s.dispatched
 
 
-def test_a_send_that_has_to_wait_is_finished_by_the_stream_and_keeps_the_order():
-    """A socket that is full makes a send wait (uvicorn waits for the transport to drain):
-    the dispatcher hands that stream back to its coroutine, which finishes the send; the other
-    streams go on meanwhile and nothing is lost or reordered."""
-    got: dict[int, list[int]] = {0: [], 1: []}
-    release: dict[str, asyncio.Future[None]] = {}
+def test_a_full_socket_hands_the_stream_back_to_its_coroutine_and_keeps_the_order():
+    """A socket that is full refuses the dispatcher's write: the stream's own coroutine sends
+    that frame the ASGI way, which waits for room (uvicorn waits for the transport to drain);
+    the other stream goes on meanwhile, and nothing is lost or reordered."""
+    sockets = [Socket(), Socket()]
 
-    def send_for(i: int):
-        async def send(data: str | bytes) -> None:
-            assert isinstance(data, bytes)
-            seq = int.from_bytes(data[8:12], "little")
-            if i == 0 and seq == 5:  # stream 0's sixth frame waits 0.3 s for "the socket"
-                fut = asyncio.get_running_loop().create_future()
-                release["gate"] = fut
-                asyncio.get_running_loop().call_later(0.3, fut.set_result, None)
-                await fut
-            got[i].append(seq)
-        return send
+    async def main() -> list[Stream]:
+        loop = asyncio.get_running_loop()
 
-    streams = asyncio.run(_run_streams(2, 1.5, send_for))
-    assert got[0] == list(range(30)) and got[1] == list(range(30))
-    assert release["gate"].done()
+        def fill() -> None:  # 0.3 s in, stream 0's socket is full for 0.3 s
+            gate = loop.create_future()
+            sockets[0].full = gate
+            loop.call_later(0.3, gate.set_result, None)
+
+        loop.call_later(0.3, fill)
+        return await _run_streams(sockets, 1.5)
+
+    streams = asyncio.run(main())
+    assert sockets[0].got == list(range(30)) and sockets[1].got == list(range(30))
+    assert sockets[0].full is not None and sockets[0].full.done()
     assert streams[0].samples_sent == streams[1].samples_sent == 1500
-    assert streams[0].sent_by_run >= 1  # the waiting send was finished by the stream's coroutine
+    assert streams[0].sent_by_run >= 1  # the refused frame went through the stream's coroutine
+    assert sockets[0].nowait_sends < 30 and sockets[0].nowait_sends == streams[0].dispatched
+
+
+def test_a_stream_without_send_nowait_sends_every_frame_itself():
+    """Under an ASGI server without the extension (not service/ws/server.py's protocol) the
+    stream does not park: its coroutine sends every frame, on time, nothing lost."""
+    async def main() -> tuple[Stream, list[int | str]]:
+        settings, metrics = Settings(), Metrics()
+        engine = StreamEngine(metrics)
+        sock = Socket()
+        scenario, options = parse_start(_doc(4, 1.0))
+        plan, source, first = await engine.admit(
+            lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
+        stream = Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher())
+        engine.start(stream, first)
+        assert await stream.run() == "complete"
+        engine.remove(stream)
+        return stream, sock.got
+
+    stream, got = asyncio.run(main())
+    assert got == list(range(20)) and stream.dispatched == 0 and stream.sent_by_run == 20
 
 
 def test_a_pause_hands_the_stream_back_and_nothing_is_sent_while_paused():
@@ -173,16 +141,20 @@ def test_a_pause_hands_the_stream_back_and_nothing_is_sent_while_paused():
         times: list[float] = []
         texts: list[dict[str, object]] = []
 
-        async def send(data: str | bytes) -> None:
+        def send_nowait(data: str | bytes) -> bool:
             if isinstance(data, bytes):
                 times.append(loop.time())
             else:
                 texts.append(json.loads(data))
+            return True
+
+        async def send(data: str | bytes) -> None:
+            send_nowait(data)
 
         scenario, options = parse_start(_doc(1, 1.0))
         plan, source, first = await engine.admit(
             lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
-        stream = Stream(plan, source, send, metrics, engine.request, engine.dispatcher())
+        stream = Stream(plan, source, send, metrics, engine.request, engine.dispatcher(), send_nowait)
         engine.start(stream, first)
         task = asyncio.ensure_future(stream.run())
         await asyncio.sleep(0.3)

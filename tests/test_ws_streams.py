@@ -98,11 +98,11 @@ def _free_port() -> int:
 
 
 @contextmanager
-def live_server(settings: Settings, stop_s: float = 15.0) -> Iterator[LiveServer]:
-    """uvicorn serving create_app(settings) in a daemon thread, as ``imutwin serve`` runs it
-    (the service's uvicorn options and server class: WebSocket sessions end with 1001 when it
-    stops)."""
-    app = create_app(settings)
+def live_server(settings: Settings, stop_s: float = 15.0, app: Any = None) -> Iterator[LiveServer]:
+    """uvicorn serving create_app(settings) (or ``app``) in a daemon thread, as ``imutwin
+    serve`` runs it (the service's uvicorn options and server class: WebSocket sessions end
+    with 1001 when it stops)."""
+    app = create_app(settings) if app is None else app
     port = _free_port()
     config = uvicorn.Config(app, host="127.0.0.1", port=port, lifespan="on",
                             **uvicorn_options(settings))
@@ -776,6 +776,50 @@ def test_permessage_deflate_only_when_asked(srv):
         st = start(ws, SMALL, pace="max", samples_per_frame=500)
         r = read_stream(ws, st)
     assert sum(f["n"] for f in r.frames) == 1000
+
+
+def test_the_servers_send_nowait_writes_at_once_and_refuses_a_full_socket():
+    """service/ws/server.py's protocol offers the ``imutwin.send_nowait`` scope extension (the
+    stream dispatcher's write): a message goes out at once, in order with the ASGI sends, and
+    a socket whose client does not read is refused (False) instead of waited for; the ASGI
+    send then waits for room, and nothing is lost."""
+    from service.ws.common import SEND_NOWAIT
+
+    accepted: list[int] = []
+
+    async def app(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] == "lifespan":
+            while (m := await receive())["type"] != "lifespan.shutdown":
+                await send({"type": m["type"] + ".complete"})
+            await send({"type": "lifespan.shutdown.complete"})
+            return
+        await receive()
+        await send({"type": "websocket.accept"})
+        nowait = scope["extensions"][SEND_NOWAIT]["send"]
+        assert nowait("hello")  # text
+        k = 0
+        while k < 4000 and nowait(k.to_bytes(4, "little") + bytes(65532)):  # 64 KiB each
+            k += 1
+        accepted.append(k)
+        await send({"type": "websocket.send", "bytes": k.to_bytes(4, "little")})  # waits for room
+        await send({"type": "websocket.send", "text": json.dumps({"accepted": k})})
+        await send({"type": "websocket.close", "code": 1000})
+
+    with live_server(Settings(), app=app) as srv:
+        sock = socket.create_connection((srv.host, srv.port))
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 32768)
+        with connect(srv.ws("/"), sock=sock, open_timeout=10, max_queue=1, max_size=2**20) as ws:
+            deadline = time.monotonic() + RECV_S
+            while not accepted and time.monotonic() < deadline:  # read nothing until refused
+                time.sleep(0.02)
+            assert ws.recv(timeout=RECV_S) == "hello"
+            got = []
+            while isinstance(m := ws.recv(timeout=RECV_S), bytes):
+                got.append(int.from_bytes(m[:4], "little"))
+            k = accepted[0]
+    # a 32 KiB receive buffer and the server's socket buffers hold far less than 4000 x 64 KiB
+    assert 0 < k < 4000
+    assert got == list(range(k + 1)) and json.loads(m) == {"accepted": k}
 
 
 # ----------------------------------------------------------------------- the documents

@@ -231,6 +231,9 @@ def parse_object(text: str | bytes, what: str) -> dict[str, Any]:
     return doc
 
 
+SEND_NOWAIT = "imutwin.send_nowait"  # the ASGI scope extension of service.ws.server's protocol
+
+
 class Sender:
     """Sends on one socket (text for ``str``, binary for ``bytes``) and remembers since when
     a send has been waiting: a client that stopped reading blocks sends once the socket
@@ -240,6 +243,8 @@ class Sender:
         self.websocket = websocket
         self.blocked_since = 0.0
         self._time = asyncio.get_running_loop().time
+        ext = websocket.scope.get("extensions") or {}
+        self.nowait: Callable[[str | bytes], bool] | None = (ext.get(SEND_NOWAIT) or {}).get("send")
 
     async def __call__(self, data: str | bytes) -> None:
         self.blocked_since = self._time()

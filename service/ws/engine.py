@@ -31,12 +31,17 @@ loop's monotonic clock, computed from the stream's start each time (sleeps never
 drift). Each connection has a sender coroutine (:meth:`Stream.run`), but in the common case -
 a frame queued, not paused, due before the next heartbeat - it parks and the app's
 :class:`Dispatcher` sends: one timer for all parked streams, which at each deadline sends the
-due frames of every stream due, stepping each send in place (a send into a socket with room
-finishes without a task), and hands a stream back to its coroutine for everything else
-(pause, stop, skips, gaps, heartbeats, a full socket, errors). A coroutine per stream woken
-for every frame cost the event loop 57 us of CPU a frame against 20 us for the same work in
-lockstep; with the dispatcher, 34 us (in process, 300 streams, 20 s; docs/adr/0008, "Revised
-(2026-12-17, second)"). A real-time
+due frames of every stream due through the server's synchronous ``send_nowait`` (the
+``imutwin.send_nowait`` ASGI scope extension of service/ws/server.py's protocol: a write when
+the socket has room, no coroutine), and hands a stream back to its coroutine for everything
+else (pause, stop, skips, gaps, heartbeats, a write refused for a full socket - the coroutine
+sends that frame the ASGI way, which waits -, errors). A coroutine per stream woken for every
+frame cost the event loop 57 us of CPU a frame against 20 us for the same work in lockstep;
+with the dispatcher, 34 us (in process, 300 streams, 20 s; docs/adr/0008, "Revised
+(2026-12-17, second)"); writing without the ASGI layers (our sender, Starlette's two, uvicorn's
+coroutine) took the server's CPU per stream-second down another ~10 % ("Revised (2026-12-17,
+third)"). Under an ASGI server without the extension a stream does not park: its coroutine
+sends every frame. A real-time
 stream that falls ``max_lag_s`` behind (the queue's span, at least ``MIN_LAG_S``) applies its
 policy: ``skip`` drops the frames already due (a ``gap`` message names them) and carries on
 with the current one; ``close`` ends the stream with 1008.
@@ -321,14 +326,15 @@ class StreamPlan:
         return max(MIN_LAG_S, self.queue_frames * self.frame_interval_s)
 
 
-SendFn = Callable[[str | bytes], Coroutine[Any, Any, None]]  # an async def: the dispatcher steps it
+SendFn = Callable[[str | bytes], Coroutine[Any, Any, None]]  # the ASGI way: waits for room, raises Gone
 
 
 class Stream:
     """The loop side of one stream: the bounded queue, the control state, the sender."""
 
     def __init__(self, plan: StreamPlan, source: FrameSource, send: SendFn, metrics: Metrics,
-                 wake_engine: Callable[[Stream, bool], None], dispatcher: Dispatcher | None = None) -> None:
+                 wake_engine: Callable[[Stream, bool], None], dispatcher: Dispatcher | None = None,
+                 send_nowait: Callable[[str | bytes], bool] | None = None) -> None:
         self.plan = plan
         self.source = source
         self.capacity = plan.queue_frames
@@ -362,8 +368,8 @@ class Stream:
         self.sent_by_run = 0  # frames run() sent itself (the slow paths)
         # the dispatcher's side (see Dispatcher): set by run()
         self._dispatcher = dispatcher
+        self._send_nowait = send_nowait
         self._parked: asyncio.Future[None] | None = None
-        self._pending_send: tuple[Coroutine[Any, Any, None], Any, int, int, float] | None = None
         hist = metrics.stream_lateness
         self._hist = hist
         self._counts, self._late_total, self._batched = [0] * len(hist.buckets), 0.0, 0
@@ -551,6 +557,8 @@ class Stream:
         sent, a send that has to wait for the socket, or an error."""
         q = self.queue
         loop = self._loop
+        send_nowait = self._send_nowait
+        assert send_nowait is not None  # run() parks only with one
         while True:
             if not q or self.paused or self.stop_requested or self.closed or self._lock.locked():
                 self._unpark()
@@ -565,17 +573,10 @@ class Stream:
             if seq < self.skip_until or seq != self._expected_seq or now - due > self._max_lag:
                 self._unpark()
                 return None
-            q.popleft()
-            coro = self._send_raw(payload)
-            try:
-                waits_on = _run_eagerly(coro)
-            except BaseException as exc:  # the client left (Gone), or a bug: run() raises it
-                self._unpark(exc)
-                return None
-            if waits_on is not _DONE:  # the socket is full: run() finishes this send and waits
-                self._pending_send = (coro, waits_on, seq, n, due)
+            if not send_nowait(payload):  # the socket is full, or closed: run() sends it the ASGI way
                 self._unpark()
                 return None
+            q.popleft()
             now = loop.time()
             self.last_sent = now
             self.dispatched += 1
@@ -590,14 +591,6 @@ class Stream:
             await fut
         finally:
             self._parked = None
-        pending, self._pending_send = self._pending_send, None
-        if pending is not None:  # a send the dispatcher began and the socket made wait
-            coro, waits_on, seq, n, due = pending
-            async with self._lock:
-                await _finish(coro, waits_on)
-                self.last_sent = self._loop.time()
-            self.sent_by_run += 1
-            self._account(seq, n, self.last_sent - due)
 
     async def run(self) -> str:
         """Send every frame on schedule; returns the end reason ('complete' or 'stopped').
@@ -614,7 +607,7 @@ class Stream:
         hb = self._hb
         loop = self._loop
         q = self.queue
-        dispatcher = self._dispatcher if realtime else None
+        dispatcher = self._dispatcher if realtime and self._send_nowait is not None else None
         self.t0 = self.last_sent = loop.time()
         try:
             while True:
@@ -693,41 +686,6 @@ def skip_target(seq: int, elapsed_s: float, samples_per_s: float, samples_per_fr
 def _resolve(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)
-
-
-_DONE = object()
-
-
-def _run_eagerly(coro: Coroutine[Any, Any, None]) -> Any:
-    """Run ``coro`` now, in the caller, until it finishes (returns ``_DONE``) or first waits
-    (returns what it yielded: the future it waits on, for :func:`_finish`); its exceptions
-    propagate. A send to a socket with room in its buffers finishes here without a task."""
-    try:
-        return coro.send(None)
-    except StopIteration:
-        return _DONE
-
-
-async def _finish(coro: Coroutine[Any, Any, None], waits_on: Any) -> None:
-    """The rest of a coroutine :func:`_run_eagerly` left waiting on ``waits_on``, in the
-    current task: what an asyncio Task does with a coroutine it steps."""
-    while True:
-        try:
-            if waits_on is None:  # a bare yield (asyncio.sleep(0))
-                await asyncio.sleep(0)
-            else:
-                waits_on._asyncio_future_blocking = False
-                await waits_on
-        except BaseException as exc:  # noqa: BLE001 - thrown into the coroutine, as a Task does
-            try:
-                waits_on = coro.throw(exc)
-            except StopIteration:
-                return
-            continue
-        try:
-            waits_on = coro.send(None)
-        except StopIteration:
-            return
 
 
 class Dispatcher:

@@ -197,7 +197,7 @@ async def _serve(websocket: WebSocket, settings: Settings, metrics: Metrics, eng
     # parsed scenario or the first queue's frames (once sent, ~57 kB a 1 kHz stream held to its end)
     del first, scenario
     send = Sender(websocket)
-    stream = Stream(plan, source, send, metrics, engine.request, engine.dispatcher())
+    stream = Stream(plan, source, send, metrics, engine.request, engine.dispatcher(), send.nowait)
     outcome: dict[str, Any] = {}
     try:
         engine.start(stream, first_frames)  # the pump keeps it going from here
