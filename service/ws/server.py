@@ -6,8 +6,8 @@ Per-message deflate is off unless the client asks for it in the URL (``?deflate=
 Browsers offer it on every connection, and compressing every small frame costs the server
 far more than sending it (a JSON stream collapses at a fraction of the clients, see
 bench/bench_streams.py); uvicorn can only switch it on or off for the whole server, so
-:class:`OptInDeflateProtocol` (uvicorn's websockets-sansio protocol) drops the offer during
-the handshake unless the query string opts in.
+:class:`~service.ws.protocol.OptInDeflateProtocol` (uvicorn's websockets-sansio protocol)
+drops the offer during the handshake unless the query string opts in.
 
 The same protocol offers the streams' dispatcher a synchronous write: the ASGI scope extension
 ``imutwin.send_nowait`` (``scope["extensions"]["imutwin.send_nowait"]["send"]``, a function of
@@ -46,7 +46,7 @@ from urllib.parse import parse_qs
 
 from service.http_guard import uvicorn_http_options
 from service.settings import Settings
-from service.ws.common import DRAIN_STATE_KEY, SEND_NOWAIT
+from service.ws.common import DRAIN_STATE_KEY
 
 HARD_EXIT_MARGIN_S = 5.0  # past the grace period: the event loop is stuck, exit anyway
 FORCED_EXIT_S = 2.0  # after a second signal
@@ -61,36 +61,9 @@ def wants_deflate(query: str) -> bool:
 
 
 def _protocol_class() -> type[Any]:
-    from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
-    from websockets.protocol import OPEN
-
-    class OptInDeflateProtocol(WebSocketsSansIOProtocol):
-        """uvicorn's websockets-sansio protocol; deflate only with ``?deflate=1``."""
-
-        def handle_connect(self, event: Any) -> None:
-            _, _, query = event.path.partition("?")
-            if not wants_deflate(query):
-                self.conn.available_extensions = []
-            super().handle_connect(event)
-            scope = getattr(self, "scope", None)  # none for a refused handshake
-            if scope is not None:
-                scope["extensions"][SEND_NOWAIT] = {"send": self.send_nowait}
-
-        def send_nowait(self, data: bytes | str) -> bool:
-            """Write one data message now, if nothing stands in the way (an open connection, the
-            transport not paused): False otherwise, and the ASGI ``send`` (which waits for room,
-            or raises for a closed connection) is the way. The same bytes as ``send``
-            (websockets' frames, extensions and state)."""
-            if (self.disconnected or self.close_sent or not self.handshake_complete
-                    or self.initial_response is not None or not self.writable.is_set()
-                    or self.conn.state is not OPEN):
-                return False
-            if isinstance(data, bytes):
-                self.conn.send_binary(data)
-            else:
-                self.conn.send_text(data.encode())
-            self.transport.write(b"".join(self.conn.data_to_send()))
-            return True
+    """:class:`service.ws.protocol.OptInDeflateProtocol` (imported when serving: it imports
+    uvicorn)."""
+    from service.ws.protocol import OptInDeflateProtocol
 
     return OptInDeflateProtocol
 
