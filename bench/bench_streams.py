@@ -58,8 +58,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
+from ws_client import OP_BINARY, LeanClient
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_1K: dict[str, Any] = {
@@ -70,6 +72,7 @@ SCENARIO_1K: dict[str, Any] = {
 FRAME_SAMPLES = 50  # 50 ms frames at 1 kHz
 RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as lost
 STARTUP_S = 60.0  # a server's start (imports, numba cache, workers) on a busy machine
+OPEN_TIMEOUT_S = 60.0  # the TCP connect, then the handshake, each: a crowd connecting to a busy server
 SETTLE_S = 5.0  # the steady state starts this long after the last stream started (its start-up
 # transient shows in the time to start and in the per-tenth p99 line, which cover it)
 
@@ -231,11 +234,17 @@ class ClientResult:
 
 async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], res: ClientResult,
                       connected: asyncio.Event, count: list[int], n: int) -> None:
-    from websockets.asyncio.client import connect
-
+    """One stream over the lean client (bench/ws_client.py): connect, report, wait for ``go``,
+    send ``start``, record every message until ``end``. Frames are handled as they arrive, in
+    ``data_received``: a binary frame's header only (magic, ``n``, ``first_sample``)."""
+    loop = asyncio.get_running_loop()
     arrivals: list[float] = []
     late: list[float] = []
+    ended: asyncio.Future[None] = loop.create_future()
+    hdr = struct.Struct("<IIQ")  # seq, n, first_sample at offset 8 (service/ws/frames.py HEADER)
+    t0 = per_s = math.nan
     counted = False
+    client: LeanClient | None = None
 
     def arrived() -> None:  # connected, or failed to: the process reports once all have
         nonlocal counted
@@ -245,39 +254,48 @@ async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], 
             if count[0] >= n:
                 connected.set()
 
+    def on_message(op: int, m: Any, now: float) -> None:
+        nonlocal t0, per_s
+        if op == OP_BINARY and m[:4] == b"IMUF":  # binary frame: header only
+            _, k, first = hdr.unpack_from(m, 8)
+            res.received += k
+            arrivals.append(now)
+            late.append(now - t0 - (first + k) / per_s)
+            return
+        d = json.loads(m)
+        if math.isnan(t0):
+            if d.get("type") != "start":
+                raise RuntimeError(f"no start message: {d}")
+            t0 = res.t_start = now
+            res.expected = d["n_samples"]
+            per_s = d["output_rate_hz"]
+        elif d["type"] == "gap":
+            res.gaps += 1
+        elif d["type"] == "end" and not ended.done():
+            ended.set_result(None)
+
     try:
-        async with connect(url, compression=None, max_size=2**24, ping_interval=None, open_timeout=60,
-                           close_timeout=5, max_queue=64) as ws:
-            arrived()
-            t_go = await go
-            await asyncio.sleep(max(0.0, t_go - time.monotonic()))
-            res.t_sent = time.monotonic()
-            await ws.send(json.dumps(doc))
-            st = json.loads(await ws.recv())
-            if st.get("type") != "start":
-                raise RuntimeError(f"no start message: {st}")
-            t0 = res.t_start = time.monotonic()
-            res.expected = st["n_samples"]
-            per_s = st["output_rate_hz"]
-            hdr = struct.Struct("<IIQ")
-            while True:
-                m = await ws.recv(decode=False)
-                now = time.monotonic()
-                if m[:4] == b"IMUF":  # binary frame: header only
-                    _, k, first = hdr.unpack_from(m, 8)
-                    res.received += k
-                    arrivals.append(now)
-                    late.append(now - t0 - (first + k) / per_s)
-                    continue
-                d = json.loads(m)
-                if d["type"] == "gap":
-                    res.gaps += 1
-                elif d["type"] == "end":
-                    break
+        u = urlsplit(url)
+        host, port = u.hostname or "127.0.0.1", u.port or 80
+        _, c = await asyncio.wait_for(loop.create_connection(
+            lambda: LeanClient(f"{host}:{port}", u.path or "/", on_message), host, port), OPEN_TIMEOUT_S)
+        client = c
+        await asyncio.wait_for(c.opened, OPEN_TIMEOUT_S)
+        arrived()
+        t_go = await go
+        await asyncio.sleep(max(0.0, t_go - time.monotonic()))
+        res.t_sent = time.monotonic()
+        c.send_text(json.dumps(doc))
+        await asyncio.wait([ended, c.closed], return_when=asyncio.FIRST_COMPLETED)
+        if not ended.done():  # the connection went before the end message
+            raise c.error or ConnectionError(f"closed before the end (close code {c.close_code})")
+        await c.close()
     except Exception as exc:  # a broken stream is a figure too
         res.error = f"{type(exc).__name__}: {exc}"
         arrived()
     finally:
+        if client is not None:
+            client.abort()  # no-op once closed; a cancelled (timed-out) run leaves no socket open
         res.t_end = time.monotonic()
         res.arrivals = np.asarray(arrivals)
         res.lateness = np.asarray(late, dtype=np.float32)
