@@ -4,9 +4,15 @@
 The server is ``imutwin serve`` in a subprocess (``--workers N`` passed through: the server
 ``uvicorn_options(settings)`` builds, guarded protocol and all), with the stream limits raised
 for the run through ``IMUTWIN_*``. The clients run in ``--client-procs`` processes of their
-own (asyncio, the ``websockets`` client, one connection each), so the client script is not
-what limits 1,000 streams; everything is on this machine, on 127.0.0.1. Phases, each printed
-as it ends:
+own (asyncio, one connection each), so the client script is not what limits 1,000 streams;
+everything is on this machine, on 127.0.0.1. The clients are measuring equipment on the
+cores they measure (in a deployment they are on other machines), so they are our own lean
+WebSocket client (bench/ws_client.py: frames parsed where they lie as bytes arrive, of a
+binary frame only its header read): 32-47 us of CPU per frame where the ``websockets``
+client took 47-56 us in the same runs (300 streams of 15 s against the floor on 2 workers,
+load 1-2.7), within 3-5 us of a do-nothing ``asyncio.Protocol`` (18-30 us: the event loop
+and the kernel's receive are most of a frame's cost). Their CPU is printed beside the
+server's. Phases, each printed as it ends:
 
 1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
    sending ``start`` to the ``start`` message (target <= 100 ms);
@@ -28,7 +34,10 @@ as it ends:
    engine's figures are printed as ratios to it (target: p99 <= 2x the floor, zero lost).
 
 Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (first_sample +
-n) / rate``, ``t0`` the arrival of the ``start`` message. Lost: expected minus received (gaps,
+n) / rate``, ``t0`` the arrival of the ``start`` message; an arrival is one ``time.monotonic()``
+per ``data_received`` call, shared by every message its bytes complete (not when a task got
+round to the message: the ``websockets`` client's ``t0`` came late when a crowd started, and
+its floor lateness read p50 -15 ms). Lost: expected minus received (gaps,
 and what had not arrived ``RUN_SLACK_S`` after the streams should have ended). The machine's
 scheduling noise (how late a 1 ms sleep wakes in a lone thread) and the load average are
 printed first and last: on a shared machine they bound every figure.
@@ -49,6 +58,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import resource
 import socket
 import struct
 import subprocess
@@ -350,6 +360,12 @@ def run_clients(url: str, docs: list[dict[str, Any]], procs: int, timeout_s: flo
     return out
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU of this process's children that have been waited for (the client processes)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _doc(i: int, duration_s: float) -> dict[str, Any]:
     return {"type": "start", "scenario": {**SCENARIO_1K, "seed": i, "duration_s": duration_s},
             "options": {"format": "binary", "samples_per_frame": FRAME_SAMPLES}}
@@ -388,6 +404,7 @@ class Steady:
     window_s: float
     cpu: float
     cpu_ms_per_stream_s: float  # server CPU over the run / stream-seconds delivered
+    client_ms_per_stream_s: float  # the client processes' CPU (their start-up included), the same way
     rss_per_stream: float | None
     starts: str
     notes: list[str] = field(default_factory=list)
@@ -408,10 +425,11 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
 
         sampler = threading.Thread(target=sample_rss, daemon=True)
         sampler.start()
-        cpu0, t0 = srv.cpu_s(), time.monotonic()
+        cpu0, t0, client0 = srv.cpu_s(), time.monotonic(), _children_cpu_s()
         results = run_clients(url, [_doc(i, duration_s) for i in range(clients)], procs,
                               duration_s + RUN_SLACK_S)
         cpu_s = srv.cpu_s() - cpu0
+        client_s = _children_cpu_s() - client0  # run_clients joined them; the server is not reaped yet
         cpu = cpu_s / (time.monotonic() - t0)
     finally:
         stop.set()
@@ -438,7 +456,9 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
     return Steady(label=impl, p50_ms=_q(lat, 50) * 1e3, p99_ms=_q(lat, 99) * 1e3, max_ms=_q(lat, 100) * 1e3,
                   lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
                   window_s=max(0.0, t_first_end - t_steady), cpu=cpu,
-                  cpu_ms_per_stream_s=1e3 * cpu_s / stream_s if stream_s else math.nan, rss_per_stream=per,
+                  cpu_ms_per_stream_s=1e3 * cpu_s / stream_s if stream_s else math.nan,
+                  client_ms_per_stream_s=1e3 * client_s / stream_s if stream_s else math.nan,
+                  rss_per_stream=per,
                   starts=starts_ms(results), notes=[str(e) for e in errors], slices=slices)
 
 
@@ -447,7 +467,8 @@ def show(s: Steady) -> None:
     err = f", {s.errors} clients failed ({'; '.join(s.notes)})" if s.errors else ""
     print(f"  {s.label:<7} lateness p50 {s.p50_ms:7.1f} ms  p99 {s.p99_ms:7.1f} ms  max {s.max_ms:7.1f} ms  "
           f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s steady all-open window; "
-          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second; "
+          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second (clients "
+          f"{s.client_ms_per_stream_s:.2f} ms); "
           f"memory {mem}; time to start {s.starts}]", flush=True)
     print(f"          p99 per tenth from the last start to the first end, start-up included (ms): "
           f"{' '.join(s.slices)}", flush=True)

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.frames import Close, Frame, Opcode
+from websockets.http11 import Request
 from websockets.server import ServerProtocol
 from websockets.streams import StreamReader
 
@@ -62,6 +63,7 @@ def test_the_handshake_is_accepted_by_websockets_and_its_answer_checked() -> Non
     server = ServerProtocol()
     server.receive_data(ws_client.handshake_request("127.0.0.1:8000", "/v1/streams", key))
     [request] = server.events_received()
+    assert isinstance(request, Request)  # websockets parsed our GET as an opening handshake
     assert request.path == "/v1/streams" and "Sec-WebSocket-Extensions" not in request.headers
     response = server.accept(request)
     server.send_response(response)
@@ -92,18 +94,19 @@ def test_a_message_fed_one_byte_at_a_time() -> None:
     whole = FrameReader().feed(wire)
     reader = FrameReader()
     bytewise = [m for i in range(len(wire)) for m in reader.feed(wire[i:i + 1])]
-    assert bytewise == whole == [(OP_TEXT, '{"type": "start"}'), (OP_BINARY, imuf(7)[:32]), (OP_PING, b"beat"),
-                                 (OP_BINARY, imuf(8, body_bytes=70_000)[:32])]
+    assert bytewise == whole == [(OP_TEXT, '{"type": "start"}'), (OP_BINARY, imuf(7)[:32]),
+                                 (OP_PING, b"beat"), (OP_BINARY, imuf(8, body_bytes=70_000)[:32])]
     assert reader.feed(b"") == []
 
 
 def test_fragmented_messages_are_reassembled_around_control_frames() -> None:
-    text = '{"type": "gap", "first_sample": 100, "n": 50}'.encode()
+    text = b'{"type": "gap", "first_sample": 100, "n": 50}'
     frame = imuf(3)
     wire = (server_frame(Opcode.TEXT, text[:5], fin=False) + server_frame(Opcode.PING, b"p1")
             + server_frame(Opcode.CONT, text[5:20], fin=False) + server_frame(Opcode.CONT, text[20:])
             # a binary message whose 32-byte header itself is split: 10 + 10 + 12, then payload
-            + server_frame(Opcode.BINARY, frame[:10], fin=False) + server_frame(Opcode.CONT, frame[10:20], fin=False)
+            + server_frame(Opcode.BINARY, frame[:10], fin=False)
+            + server_frame(Opcode.CONT, frame[10:20], fin=False)
             + server_frame(Opcode.CONT, frame[20:1000], fin=False) + server_frame(Opcode.PING, b"p2")
             + server_frame(Opcode.CONT, frame[1000:]))
     assert FrameReader().feed(wire) == [(OP_PING, b"p1"), (OP_TEXT, text.decode()), (OP_PING, b"p2"),
