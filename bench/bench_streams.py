@@ -8,11 +8,12 @@ own (asyncio, one connection each), so the client script is not what limits 1,00
 everything is on this machine, on 127.0.0.1. The clients are measuring equipment on the
 cores they measure (in a deployment they are on other machines), so they are our own lean
 WebSocket client (bench/ws_client.py: frames parsed where they lie as bytes arrive, of a
-binary frame only its header read): 32-47 us of CPU per frame where the ``websockets``
-client took 47-56 us in the same runs (300 streams of 15 s against the floor on 2 workers,
-load 1-2.7), within 3-5 us of a do-nothing ``asyncio.Protocol`` (18-30 us: the event loop
-and the kernel's receive are most of a frame's cost). Their CPU is printed beside the
-server's. Phases, each printed as it ends:
+binary frame only its header read). Against the floor (300 streams of 15 s, 2 workers,
+alternating runs) it took 29-31 us of CPU per 2,832-byte frame (17-19 us of it user time)
+where the ``websockets`` client took 51-64 us (35-46 us user) at load 0.6-2.2, and 32-47
+against 47-56 us at load 1-2.7; a do-nothing ``asyncio.Protocol`` receiving the same frames
+costs 14-29 us (10-14 us user): the event loop and the kernel's receive are most of what is
+left. Their CPU is printed beside the server's. Phases, each printed as it ends:
 
 1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
    sending ``start`` to the ``start`` message (target <= 100 ms);
@@ -37,7 +38,7 @@ Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (f
 n) / rate``, ``t0`` the arrival of the ``start`` message; an arrival is one ``time.monotonic()``
 per ``data_received`` call, shared by every message its bytes complete (not when a task got
 round to the message: the ``websockets`` client's ``t0`` came late when a crowd started, and
-its floor lateness read p50 -15 ms). Lost: expected minus received (gaps,
+its floor lateness read p50 -15 and -17 ms in two of five runs). Lost: expected minus received (gaps,
 and what had not arrived ``RUN_SLACK_S`` after the streams should have ended). The machine's
 scheduling noise (how late a 1 ms sleep wakes in a lone thread) and the load average are
 printed first and last: on a shared machine they bound every figure.

@@ -3,8 +3,9 @@ fraction of the server it measures.
 
 The stream bench (bench/bench_streams.py) runs its clients on the same cores as the server,
 so what a client spends per frame is taken from the server under test. A general client
-(the ``websockets`` package: a task, a queue and a message object per frame, the payload
-copied) spent 66-77 us of CPU per 2,832-byte frame; this one parses frames in place:
+(the ``websockets`` package: a frame object, a message assembled and copied, a task woken
+per message) costs about twice this one's CPU per frame (the figures: bench/bench_streams.py's
+docstring); this one parses frames where they lie:
 
 - ``handshake_request`` / ``check_handshake``: the opening handshake (RFC 6455 section 4: a
   random ``Sec-WebSocket-Key``, the ``101`` and its ``Sec-WebSocket-Accept`` checked; no
