@@ -468,8 +468,8 @@ def show(s: Steady) -> None:
     err = f", {s.errors} clients failed ({'; '.join(s.notes)})" if s.errors else ""
     print(f"  {s.label:<7} lateness p50 {s.p50_ms:7.1f} ms  p99 {s.p99_ms:7.1f} ms  max {s.max_ms:7.1f} ms  "
           f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s steady all-open window; "
-          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second (clients "
-          f"{s.client_ms_per_stream_s:.2f} ms); "
+          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second (the clients "
+          f"{s.client_ms_per_stream_s:.2f} ms, their processes' start-up included); "
           f"memory {mem}; time to start {s.starts}]", flush=True)
     print(f"          p99 per tenth from the last start to the first end, start-up included (ms): "
           f"{' '.join(s.slices)}", flush=True)
