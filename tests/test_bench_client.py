@@ -161,6 +161,23 @@ def _check_streams(results: list[bench_streams.ClientResult], frame_samples: int
         assert r.t_sent <= r.t_start <= r.arrivals[0] and r.arrivals[-1] <= r.t_end
 
 
+def _run_against(handler: Any, **serve_options: Any) -> bench_streams.ClientResult:
+    """``_one_client`` against a ``websockets`` server on 127.0.0.1 running ``handler``."""
+    async def run() -> bench_streams.ClientResult:
+        async with serve(handler, "127.0.0.1", 0, compression=None, **serve_options) as server:
+            port = server.sockets[0].getsockname()[1]
+            loop = asyncio.get_running_loop()
+            go, connected, res = loop.create_future(), asyncio.Event(), bench_streams.ClientResult()
+            task = asyncio.create_task(bench_streams._one_client(
+                f"ws://127.0.0.1:{port}/v1/streams", {"type": "start"}, go, res, connected, [0], 1))
+            await asyncio.wait_for(connected.wait(), WAIT_S)
+            go.set_result(time.monotonic())
+            await asyncio.wait_for(task, WAIT_S)
+            return res
+
+    return asyncio.run(run())
+
+
 def test_the_client_answers_pings_reassembles_and_closes_against_websockets() -> None:
     seen: dict[str, Any] = {}
 
@@ -179,21 +196,33 @@ def test_the_client_answers_pings_reassembles_and_closes_against_websockets() ->
         await ws.wait_closed()
         seen["close"] = ws.close_code
 
-    async def run() -> bench_streams.ClientResult:
-        async with serve(handler, "127.0.0.1", 0, compression=None) as server:
-            port = server.sockets[0].getsockname()[1]
-            loop = asyncio.get_running_loop()
-            go, connected, res = loop.create_future(), asyncio.Event(), bench_streams.ClientResult()
-            task = asyncio.create_task(bench_streams._one_client(
-                f"ws://127.0.0.1:{port}/v1/streams", {"type": "start", "x": 1}, go, res, connected, [0], 1))
-            await asyncio.wait_for(connected.wait(), WAIT_S)
-            go.set_result(time.monotonic())
-            await asyncio.wait_for(task, WAIT_S)
-            return res
-
-    res = asyncio.run(run())
-    assert res.error is None and seen == {"doc": {"type": "start", "x": 1}, "pong": True, "close": 1000}
+    res = _run_against(handler)
+    assert res.error is None and seen == {"doc": {"type": "start"}, "pong": True, "close": 1000}
     assert res.expected == 150 and res.received == 150 and res.gaps == 1 and len(res.arrivals) == 3
+
+
+def test_a_stream_closed_before_its_end_is_an_error_and_the_close_is_answered() -> None:
+    seen: dict[str, Any] = {}
+
+    async def handler(ws: ServerConnection) -> None:
+        await ws.recv()
+        await ws.send(json.dumps({"type": "start", "output_rate_hz": 1000.0, "n_samples": 100}))
+        await ws.send(imuf(0))
+        await ws.close(1011, "internal error")  # returns once the client's close came back
+        rcvd = ws.protocol.close_rcvd  # the close frame the client sent back
+        seen["answered"] = rcvd is not None and rcvd.code == 1011
+
+    res = _run_against(handler)
+    assert seen == {"answered": True}
+    assert res.error is not None and "1011" in res.error and res.received == 50, res.error
+
+
+def test_a_refused_handshake_is_an_error_not_a_hang() -> None:
+    async def handler(ws: ServerConnection) -> None:  # pragma: no cover - never reached
+        raise AssertionError("the handshake was refused")
+
+    res = _run_against(handler, process_request=lambda conn, request: conn.respond(429, "too many streams\n"))
+    assert res.error is not None and "429" in res.error and math.isnan(res.t_start), res.error
 
 
 @pytest.fixture(scope="module")
