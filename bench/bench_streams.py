@@ -13,8 +13,8 @@ alternating runs) it took 29-31 us of CPU per 2,832-byte frame (17-19 us of it u
 where the ``websockets`` client took 51-64 us (35-46 us user) at load 0.6-2.2, and 32-47
 against 47-56 us at load 1-2.7 (500 streams of 20 s: 32 against 53 us); a do-nothing
 ``asyncio.Protocol`` receiving the same frames costs 14-29 us (10-14 us user): the event
-loop and the kernel's receive are most of what is
-left. Their CPU is printed beside the server's. Phases, each printed as it ends:
+loop and the kernel's receive are most of what is left. Their CPU is printed beside the
+server's. Phases, each printed as it ends:
 
 1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
    sending ``start`` to the ``start`` message (target <= 100 ms);
