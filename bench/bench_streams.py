@@ -4,9 +4,17 @@
 The server is ``imutwin serve`` in a subprocess (``--workers N`` passed through: the server
 ``uvicorn_options(settings)`` builds, guarded protocol and all), with the stream limits raised
 for the run through ``IMUTWIN_*``. The clients run in ``--client-procs`` processes of their
-own (asyncio, the ``websockets`` client, one connection each), so the client script is not
-what limits 1,000 streams; everything is on this machine, on 127.0.0.1. Phases, each printed
-as it ends:
+own (asyncio, one connection each), so the client script is not what limits 1,000 streams;
+everything is on this machine, on 127.0.0.1. The clients are measuring equipment on the
+cores they measure (in a deployment they are on other machines), so they are our own lean
+WebSocket client (bench/ws_client.py: frames parsed where they lie as bytes arrive, of a
+binary frame only its header read). Against the floor (300 streams of 15 s, 2 workers,
+alternating runs) it took 29-31 us of CPU per 2,832-byte frame (17-19 us of it user time)
+where the ``websockets`` client took 51-64 us (35-46 us user) at load 0.6-2.2, and 32-47
+against 47-56 us at load 1-2.7 (500 streams of 20 s: 32 against 53 us); a do-nothing
+``asyncio.Protocol`` receiving the same frames costs 14-29 us (10-14 us user): the event
+loop and the kernel's receive are most of what is left. Their CPU is printed beside the
+server's. Phases, each printed as it ends:
 
 1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
    sending ``start`` to the ``start`` message (target <= 100 ms);
@@ -28,7 +36,10 @@ as it ends:
    engine's figures are printed as ratios to it (target: p99 <= 2x the floor, zero lost).
 
 Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (first_sample +
-n) / rate``, ``t0`` the arrival of the ``start`` message. Lost: expected minus received (gaps,
+n) / rate``, ``t0`` the arrival of the ``start`` message; an arrival is one ``time.monotonic()``
+per ``data_received`` call, shared by every message its bytes complete (not when a task got
+round to the message: the ``websockets`` client's ``t0`` came late when a crowd started, and
+its floor lateness read p50 -15 and -17 ms in two of five runs). Lost: expected minus received (gaps,
 and what had not arrived ``RUN_SLACK_S`` after the streams should have ended). The machine's
 scheduling noise (how late a 1 ms sleep wakes in a lone thread) and the load average are
 printed first and last: on a shared machine they bound every figure.
@@ -49,6 +60,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import resource
 import socket
 import struct
 import subprocess
@@ -58,8 +70,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
+from ws_client import OP_BINARY, LeanClient
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_1K: dict[str, Any] = {
@@ -70,6 +84,7 @@ SCENARIO_1K: dict[str, Any] = {
 FRAME_SAMPLES = 50  # 50 ms frames at 1 kHz
 RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as lost
 STARTUP_S = 60.0  # a server's start (imports, numba cache, workers) on a busy machine
+OPEN_TIMEOUT_S = 60.0  # the TCP connect, then the handshake, each: a crowd connecting to a busy server
 SETTLE_S = 5.0  # the steady state starts this long after the last stream started (its start-up
 # transient shows in the time to start and in the per-tenth p99 line, which cover it)
 
@@ -231,11 +246,17 @@ class ClientResult:
 
 async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], res: ClientResult,
                       connected: asyncio.Event, count: list[int], n: int) -> None:
-    from websockets.asyncio.client import connect
-
+    """One stream over the lean client (bench/ws_client.py): connect, report, wait for ``go``,
+    send ``start``, record every message until ``end``. Frames are handled as they arrive, in
+    ``data_received``: a binary frame's header only (magic, ``n``, ``first_sample``)."""
+    loop = asyncio.get_running_loop()
     arrivals: list[float] = []
     late: list[float] = []
+    ended: asyncio.Future[None] = loop.create_future()
+    hdr = struct.Struct("<IIQ")  # seq, n, first_sample at offset 8 (service/ws/frames.py HEADER)
+    t0 = per_s = math.nan
     counted = False
+    client: LeanClient | None = None
 
     def arrived() -> None:  # connected, or failed to: the process reports once all have
         nonlocal counted
@@ -245,39 +266,48 @@ async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], 
             if count[0] >= n:
                 connected.set()
 
+    def on_message(op: int, m: Any, now: float) -> None:
+        nonlocal t0, per_s
+        if op == OP_BINARY and m[:4] == b"IMUF":  # binary frame: header only
+            _, k, first = hdr.unpack_from(m, 8)
+            res.received += k
+            arrivals.append(now)
+            late.append(now - t0 - (first + k) / per_s)
+            return
+        d = json.loads(m)
+        if math.isnan(t0):
+            if d.get("type") != "start":
+                raise RuntimeError(f"no start message: {d}")
+            t0 = res.t_start = now
+            res.expected = d["n_samples"]
+            per_s = d["output_rate_hz"]
+        elif d["type"] == "gap":
+            res.gaps += 1
+        elif d["type"] == "end" and not ended.done():
+            ended.set_result(None)
+
     try:
-        async with connect(url, compression=None, max_size=2**24, ping_interval=None, open_timeout=60,
-                           close_timeout=5, max_queue=64) as ws:
-            arrived()
-            t_go = await go
-            await asyncio.sleep(max(0.0, t_go - time.monotonic()))
-            res.t_sent = time.monotonic()
-            await ws.send(json.dumps(doc))
-            st = json.loads(await ws.recv())
-            if st.get("type") != "start":
-                raise RuntimeError(f"no start message: {st}")
-            t0 = res.t_start = time.monotonic()
-            res.expected = st["n_samples"]
-            per_s = st["output_rate_hz"]
-            hdr = struct.Struct("<IIQ")
-            while True:
-                m = await ws.recv(decode=False)
-                now = time.monotonic()
-                if m[:4] == b"IMUF":  # binary frame: header only
-                    _, k, first = hdr.unpack_from(m, 8)
-                    res.received += k
-                    arrivals.append(now)
-                    late.append(now - t0 - (first + k) / per_s)
-                    continue
-                d = json.loads(m)
-                if d["type"] == "gap":
-                    res.gaps += 1
-                elif d["type"] == "end":
-                    break
+        u = urlsplit(url)
+        host, port = u.hostname or "127.0.0.1", u.port or 80
+        _, c = await asyncio.wait_for(loop.create_connection(
+            lambda: LeanClient(f"{host}:{port}", u.path or "/", on_message), host, port), OPEN_TIMEOUT_S)
+        client = c
+        await asyncio.wait_for(c.opened, OPEN_TIMEOUT_S)
+        arrived()
+        t_go = await go
+        await asyncio.sleep(max(0.0, t_go - time.monotonic()))
+        res.t_sent = time.monotonic()
+        c.send_text(json.dumps(doc))
+        await asyncio.wait([ended, c.closed], return_when=asyncio.FIRST_COMPLETED)
+        if not ended.done():  # the connection went before the end message
+            raise c.error or ConnectionError(f"closed before the end (close code {c.close_code})")
+        await c.close()
     except Exception as exc:  # a broken stream is a figure too
         res.error = f"{type(exc).__name__}: {exc}"
         arrived()
     finally:
+        if client is not None:
+            client.abort()  # no-op once closed; a cancelled (timed-out) run leaves no socket open
         res.t_end = time.monotonic()
         res.arrivals = np.asarray(arrivals)
         res.lateness = np.asarray(late, dtype=np.float32)
@@ -332,6 +362,12 @@ def run_clients(url: str, docs: list[dict[str, Any]], procs: int, timeout_s: flo
     return out
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU of this process's children that have been waited for (the client processes)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _doc(i: int, duration_s: float) -> dict[str, Any]:
     return {"type": "start", "scenario": {**SCENARIO_1K, "seed": i, "duration_s": duration_s},
             "options": {"format": "binary", "samples_per_frame": FRAME_SAMPLES}}
@@ -370,6 +406,7 @@ class Steady:
     window_s: float
     cpu: float
     cpu_ms_per_stream_s: float  # server CPU over the run / stream-seconds delivered
+    client_ms_per_stream_s: float  # the client processes' CPU (their start-up included), the same way
     rss_per_stream: float | None
     starts: str
     notes: list[str] = field(default_factory=list)
@@ -390,10 +427,11 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
 
         sampler = threading.Thread(target=sample_rss, daemon=True)
         sampler.start()
-        cpu0, t0 = srv.cpu_s(), time.monotonic()
+        cpu0, t0, client0 = srv.cpu_s(), time.monotonic(), _children_cpu_s()
         results = run_clients(url, [_doc(i, duration_s) for i in range(clients)], procs,
                               duration_s + RUN_SLACK_S)
         cpu_s = srv.cpu_s() - cpu0
+        client_s = _children_cpu_s() - client0  # run_clients joined them; the server is not reaped yet
         cpu = cpu_s / (time.monotonic() - t0)
     finally:
         stop.set()
@@ -420,7 +458,9 @@ def steady(impl: str, workers: int, clients: int, duration_s: float, procs: int)
     return Steady(label=impl, p50_ms=_q(lat, 50) * 1e3, p99_ms=_q(lat, 99) * 1e3, max_ms=_q(lat, 100) * 1e3,
                   lost=lost, errors=len(results) - len(ok), frames=int(lat.size),
                   window_s=max(0.0, t_first_end - t_steady), cpu=cpu,
-                  cpu_ms_per_stream_s=1e3 * cpu_s / stream_s if stream_s else math.nan, rss_per_stream=per,
+                  cpu_ms_per_stream_s=1e3 * cpu_s / stream_s if stream_s else math.nan,
+                  client_ms_per_stream_s=1e3 * client_s / stream_s if stream_s else math.nan,
+                  rss_per_stream=per,
                   starts=starts_ms(results), notes=[str(e) for e in errors], slices=slices)
 
 
@@ -429,7 +469,8 @@ def show(s: Steady) -> None:
     err = f", {s.errors} clients failed ({'; '.join(s.notes)})" if s.errors else ""
     print(f"  {s.label:<7} lateness p50 {s.p50_ms:7.1f} ms  p99 {s.p99_ms:7.1f} ms  max {s.max_ms:7.1f} ms  "
           f"lost {s.lost} samples{err}  [{s.frames} frames in a {s.window_s:.1f} s steady all-open window; "
-          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second; "
+          f"server CPU {100 * s.cpu:.0f} %, {s.cpu_ms_per_stream_s:.2f} ms per stream-second (the clients "
+          f"{s.client_ms_per_stream_s:.2f} ms, their processes' start-up included); "
           f"memory {mem}; time to start {s.starts}]", flush=True)
     print(f"          p99 per tenth from the last start to the first end, start-up included (ms): "
           f"{' '.join(s.slices)}", flush=True)
