@@ -120,7 +120,7 @@ def test_close_frames_carry_their_code() -> None:
 
 
 @pytest.mark.parametrize(("wire", "match"), [
-    (Frame(Opcode.TEXT, b"hi").serialize(mask=True), "masked"),
+    (bytes((0x81, 0x82)) + b"\x11\x22\x33\x44" + bytes((ord("h") ^ 0x11, ord("i") ^ 0x22)), "masked"),
     (bytes((0xC1, 2)) + b"hi", "RSV"),  # RSV1 (compression) never negotiated
     (server_frame(Opcode.TEXT, b"a", fin=False) + server_frame(Opcode.TEXT, b"b"), "inside a fragmented"),
     (server_frame(Opcode.CONT, b"a"), "not being continued"),
@@ -128,6 +128,8 @@ def test_close_frames_carry_their_code() -> None:
     (bytes((0x89, 126)) + (200).to_bytes(2, "big") + bytes(200), "control frame"),  # a 200-byte ping
 ])
 def test_a_bad_frame_is_a_protocol_error(wire: bytes, match: str) -> None:
+    # (the masked frame is written out: websockets' serialize(mask=True) draws a random mask,
+    # and parameters must be the same in every pytest-xdist worker)
     with pytest.raises(ProtocolError, match=match):
         FrameReader().feed(wire)
 
