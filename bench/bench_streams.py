@@ -30,9 +30,10 @@ server's. Phases, each printed as it ends:
    counts what skipped frames cost, so a run that loses samples shows it higher), and the
    server's memory per stream (RSS of the server's process tree, median over that
    window, minus its RSS before the streams, divided by the streams);
-4. the **floor**: the same clients against a raw ASGI app under plain uvicorn (``--workers N``
-   too) sending a prebuilt binary frame of the same size on the same schedule: no framework,
-   no generation. What uvicorn, the kernel, these clients and this machine allow now; the
+4. the **floor**: the same clients against a raw ASGI app under uvicorn with the service's
+   WebSocket protocol and options (``--workers N`` too) sending a prebuilt binary frame of the
+   same size on the same schedule, written the way the engine writes (``send_nowait``): no
+   framework, no generation. What uvicorn, the kernel, these clients and this machine allow now; the
    engine's figures are printed as ratios to it (target: p99 <= 2x the floor, zero lost).
 
 Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (first_sample +
@@ -93,8 +94,12 @@ SETTLE_S = 5.0  # the steady state starts this long after the last stream starte
 
 def floor_app() -> Any:
     """No framework, no generation: a raw ASGI app sending a prebuilt binary frame of the
-    stream's size on the stream's schedule (one task per connection); ``uvicorn --factory``."""
+    stream's size on the stream's schedule (one task per connection); ``uvicorn --factory``.
+    Each frame is written the way the service's dispatcher writes it, through the server's
+    ``imutwin.send_nowait`` (service/ws/protocol.py), and the ASGI way only when that refuses
+    (a full socket): the floor's send path is the engine's."""
     sys.path.insert(0, str(ROOT))
+    from service.ws.common import SEND_NOWAIT
     from service.ws.frames import HEADER, MAGIC
 
     async def app(scope: Any, receive: Any, send: Any) -> None:
@@ -106,6 +111,7 @@ def floor_app() -> Any:
                     return
         await receive()
         await send({"type": "websocket.accept"})
+        nowait = scope["extensions"][SEND_NOWAIT]["send"]
         doc = json.loads((await receive())["text"])
         f = doc["options"]["samples_per_frame"]
         rate = 1000.0  # the bench's scenario
@@ -117,12 +123,25 @@ def floor_app() -> Any:
         t0 = loop.time()
         for k in range(n_samples // f):
             await asyncio.sleep(max(0.0, t0 + (k + 1) * f / rate - loop.time()))
-            head = HEADER.pack(MAGIC, 1, 0, 32, k, f, k * f, 127, len(body))
-            await send({"type": "websocket.send", "bytes": head + body})
+            frame = HEADER.pack(MAGIC, 1, 0, 32, k, f, k * f, 127, len(body)) + body
+            if not nowait(frame):
+                await send({"type": "websocket.send", "bytes": frame})
         await send({"type": "websocket.send", "text": '{"type": "end"}'})
         await send({"type": "websocket.close", "code": 1000})
 
     return app
+
+
+def serve_floor(port: int, workers: int) -> None:
+    """The floor app under uvicorn with the service's WebSocket protocol and options
+    (service/ws/server.py ``uvicorn_ws_options``), ``workers`` processes."""
+    import uvicorn
+
+    from service.settings import Settings
+    from service.ws.server import uvicorn_ws_options
+
+    uvicorn.run("bench_streams:floor_app", factory=True, app_dir=str(ROOT / "bench"), host="127.0.0.1",
+                port=port, workers=workers, log_level="warning", **uvicorn_ws_options(Settings()))
 
 
 def machine_jitter(seconds: float = 5.0) -> str:
@@ -166,7 +185,8 @@ def _tree(pid: int) -> list[int]:
 
 
 class Server:
-    """``imutwin serve`` (impl ``engine``) or the floor app under plain uvicorn, ``workers`` processes."""
+    """``imutwin serve`` (impl ``engine``) or the floor app under uvicorn (:func:`serve_floor`),
+    ``workers`` processes."""
 
     def __init__(self, impl: str, workers: int, max_streams: int) -> None:
         self.port = _free_port()
@@ -177,9 +197,8 @@ class Server:
         if impl == "engine":
             cmd = [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port), *w]
         else:
-            cmd = [sys.executable, "-m", "uvicorn", "bench_streams:floor_app", "--factory",
-                   "--app-dir", str(ROOT / "bench"), "--port", str(self.port), "--log-level", "warning",
-                   "--ws", "websockets-sansio", "--ws-per-message-deflate", "false", *w]
+            cmd = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT / 'bench')!r}); "
+                   f"import bench_streams; bench_streams.serve_floor({self.port}, {workers})"]
         self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT)
         deadline = time.monotonic() + STARTUP_S
         path = "/readyz" if impl == "engine" else None
