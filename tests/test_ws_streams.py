@@ -778,6 +778,18 @@ def test_permessage_deflate_only_when_asked(srv):
     assert sum(f["n"] for f in r.frames) == 1000
 
 
+@pytest.mark.parametrize("length", [0, 1, 125, 126, 2832, 65535, 65536, 70000])
+@pytest.mark.parametrize("text", [False, True])
+def test_the_protocols_frame_head_is_the_frame_websockets_writes(length, text):
+    from websockets.frames import Frame, Opcode
+
+    from service.ws.protocol import OP_BINARY, OP_TEXT, frame_head
+
+    payload = bytes(i % 97 + 32 for i in range(length))  # ASCII: valid UTF-8 text too
+    ours = frame_head(OP_TEXT if text else OP_BINARY, length) + payload
+    assert ours == Frame(Opcode.TEXT if text else Opcode.BINARY, payload).serialize(mask=False)
+
+
 def test_the_servers_send_nowait_writes_at_once_and_refuses_a_full_socket():
     """service/ws/server.py's protocol offers the ``imutwin.send_nowait`` scope extension (the
     stream dispatcher's write): a message goes out at once, in order with the ASGI sends, and
