@@ -29,7 +29,7 @@ from service.analyze import AnalyzeParams, analyze_body
 from service.batch import convert
 from service.convert import parse_scenario
 from service.trajectory_files import split_parts
-from service.ws.frames import ColumnBuffer, encode_binary, wire_columns
+from service.ws.frames import FrameBuffer, wire_columns
 from tests.served import ROOT, free_port, served
 from tests.test_service_api import assert_columns_match, core_batch, expected_columns
 
@@ -400,11 +400,12 @@ def test_binary_frames_decode_as_the_service_encodes_them():
     conv = convert(parse_scenario(json.dumps(SCENARIO)))
     for binary_float in ("float64", "float32"):
         cols = wire_columns(conv.output, "binary", binary_float)
-        buf = ColumnBuffer(cols)
+        buf = FrameBuffer(cols, "binary", core.n, core.n)  # the whole run: one frame
         buf.append(core)
-        data = encode_binary(4, 0, buf.take(core.n), core.n, True, (1 << len(cols)) - 1)
+        data = buf.take()[3]
+        assert isinstance(data, bytes)
         frame = decode_binary_frame(data, frame_dtype([c.describe() for c in cols]))
-        assert frame.seq == 4 and frame.first_sample == 0 and frame.last and frame.n == core.n
+        assert frame.seq == 0 and frame.first_sample == 0 and frame.last and frame.n == core.n
         for c in cols:
             want = c.source.get(core).astype(c.dtype)
             np.testing.assert_array_equal(frame.data[c.name], want, err_msg=c.name)

@@ -30,7 +30,7 @@ from websockets.sync.client import ClientConnection, connect
 from service.app import create_app
 from service.convert import parse_scenario, scenario_to_config
 from service.settings import Settings
-from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary
+from service.ws.frames import HEADER_BYTES, MAGIC, decode_binary, wire_columns
 from service.ws.server import server_class, uvicorn_options
 from sim_core.simulation import FIELDS, run
 
@@ -554,24 +554,55 @@ def test_a_one_second_stream_computes_about_one_second():
 
 def test_a_stream_holds_its_unread_rows_not_whole_blocks():
     # after the first block (2 048 rows) and a first queue of 20 frames (1 000 rows), 1 048
-    # rows wait: the buffer holds them in 256-row pieces (5 pieces, 1 280 rows of 7 float64
-    # columns = 71.7 kB); holding the whole block, as before, was 2 048 rows = 114.7 kB
-    from service.ws.frames import CHUNK_ROWS
-
+    # rows wait: 20 encoded frames of 50 rows of 7 float64 columns (a 32-byte header each)
+    # and the 48 rows of the next frame; each frame is freed as it is queued
     src = _source(60.0, sensor={"chip": {"dlpf_cfg": 3}})
     src.prime(20)
     b = src.buffer
-    assert b.rows == 1048
-    assert b.nbytes <= (b.rows + CHUNK_ROWS) * 7 * 8
-    src.produce(20, 0)  # 1 000 more rows framed: their pieces are freed
-    assert b.rows == 48 and b.nbytes <= (48 + CHUNK_ROWS) * 7 * 8
+    assert b.rows == 1048 and b.frames == 20
+    assert b.nbytes == 1048 * 7 * 8 + 20 * 32
+    src.produce(20, 0)  # 1 000 more rows queued: their frames are freed
+    assert b.rows == 48 and b.frames == 0 and b.nbytes == 48 * 7 * 8
+
+
+def test_a_frame_buffer_encodes_the_frames_one_by_one_would_whatever_the_blocks():
+    """FrameBuffer.append encodes every frame a block completes at once: the same frames as
+    encode_binary / encode_json one frame at a time, for blocks that do not fall on frame
+    boundaries, three dtype groups (8-, 4- and 2-byte items, offsets inside a frame that are
+    not multiples of the larger items) and a short last frame."""
+    from service.ws.frames import FrameBuffer, encode_binary, encode_json
+
+    conv = scenario_to_config(parse_scenario(json.dumps({"version": 1, "duration_s": 0.1, "seed": 2,
+                                                         "output": {"fields": ["si", "counts"]}})))
+    whole = run(conv.config, seed=conv.seed, fields=FIELDS)  # 800 samples at 8 kHz
+    for fmt, ftype in (("binary", "float32"), ("json", "float64")):
+        cols = wire_columns(conv.output, fmt, ftype)
+        assert len({c.dtype for c in cols}) == (3 if fmt == "binary" else 2)
+        buf = FrameBuffer(cols, fmt, 33, 800)  # 24 frames of 33 and a last one of 8
+        for a, b in ((0, 100), (100, 101), (101, 450), (450, 800)):
+            buf.append(whole.slice(a, b))
+        got = [buf.take() for _ in range(buf.frames)]
+        assert [g[0] for g in got] == list(range(25)) and got[-1][2] == 8 and buf.rows == 0
+        groups: dict[str, list[Any]] = {}
+        for c in cols:
+            groups.setdefault(c.dtype, []).append(c)
+        for seq, first, n, payload in got:
+            parts = [np.stack([c.source.get(whole)[first:first + n].astype(dt) for c in cs])
+                     for dt, cs in groups.items()]
+            last = seq == 24
+            if fmt == "binary":
+                assert payload == encode_binary(seq, first, parts, n, last, (1 << len(cols)) - 1)
+            else:
+                names = [[c.name for c in cs] for cs in groups.values()]
+                assert payload == encode_json(seq, first, parts, names, n, last)
 
 
 def test_a_running_stream_holds_its_queue_not_the_frames_it_sent(srv):
-    # what a stream holds in frames is its bounded queue (plus one being sent): the session
-    # kept its first queue's 20 frames alive, sent, to its end (~57 kB a 1 kHz stream).
-    # Counted with tracemalloc in this process (the live server's thread): every binary frame
-    # of 50 samples of the 7 SI columns is one bytes object of 33 + 32 + 50 * 7 * 8 bytes.
+    # what a stream holds in frames is its bounded queue and the frames encoded ahead in its
+    # buffer (plus one being sent): the session kept its first queue's 20 frames alive, sent,
+    # to its end (~57 kB a 1 kHz stream). Counted with tracemalloc in this process (the live
+    # server's thread): every binary frame of 50 samples of the 7 SI columns is one bytes
+    # object of 33 + 32 + 50 * 7 * 8 bytes.
     import tracemalloc
 
     from service.ws import frames
@@ -587,13 +618,22 @@ def test_a_running_stream_holds_its_queue_not_the_frames_it_sent(srv):
             for ws in socks:  # past the first queue: 30 of the 80 frames (1.5 s)
                 for _ in range(30):
                     assert isinstance(ws.recv(timeout=RECV_S), bytes)
+            engine = srv.app.state.stream_engine
+
+            def unsent() -> int:  # queued or encoded ahead, now (the server's thread goes on)
+                return sum(len(st.queue) + st.source.buffer.frames for st in list(engine._streams))
+
+            before = unsent()
             snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(True, frames.__file__)])
+            after = unsent()
     finally:
         tracemalloc.stop()
     held = sum(1 for t in snap.traces if t.size == frame_size)
     queue = starts[0]["queue_frames"]
     assert queue == 20  # 1 s of 50 ms frames (the default queue span)
-    assert held <= len(socks) * (queue + 2), held  # without the fix: ~30 a stream
+    # frames are only made a block at a time and only freed once sent, so what is held is at
+    # most the larger of the two counts, plus one a stream in flight
+    assert 0 < held <= max(before, after) + len(socks), (held, before, after)  # the leak: +30 a stream
 
 
 def test_a_crowd_with_its_own_seeds_shares_one_conversion():

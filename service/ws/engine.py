@@ -3,7 +3,8 @@
 Generation and sending are separate. A stream's :class:`FrameSource` reads whole generation
 blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the blocks the
 batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
-columns it sends (:class:`~service.ws.frames.ColumnBuffer`) and encodes frames from them.
+columns it sends and encodes every frame a block completes at once
+(:class:`~service.ws.frames.FrameBuffer`).
 Running streams are served by **one** generation thread per app (an ``anyio`` capacity
 limiter of 1), driven by the :class:`StreamEngine`'s pump. Each round (at most every
 ``PUMP_INTERVAL_S``, at once when a queue ran dry) the pump takes the streams that asked
@@ -25,7 +26,7 @@ blocks at once) while the Python parts of admission take turns with the event lo
 
 Each stream's queue is a bounded deque of encoded frames (``queue_frames``): the pump never
 fills it past that, so a client that reads slowly holds at most a queue of frames, one
-column buffer and the transport's write buffer (plus what the kernel buffers for the
+block's encoded frames and the transport's write buffer (plus what the kernel buffers for the
 socket). Frame ``k`` is due at ``t0 + paused + (first_sample + n) / (rate * speed)`` on the
 loop's monotonic clock, computed from the stream's start each time (sleeps never accumulate
 drift). Each connection has a sender coroutine (:meth:`Stream.run`), but in the common case -
@@ -79,7 +80,7 @@ from service.metrics import Metrics
 from service.problems import ProblemError, scenario_problem
 from service.schemas.scenario import Scenario
 from service.ws.common import POLICY, CloseRequest
-from service.ws.frames import ColumnBuffer, Frame, FrameFormat, WireColumn, encode_binary, encode_json
+from service.ws.frames import Frame, FrameBuffer, FrameFormat, WireColumn
 from service.ws.messages import StreamOptions, nest_problem
 from sim_core.simulation import Simulation
 
@@ -133,13 +134,11 @@ class FrameSource:
     def __init__(self, sim: Simulation, columns: Sequence[WireColumn], fmt: FrameFormat,
                  samples_per_frame: int, on_samples: Callable[[float], None]) -> None:
         self.sim = sim
-        self.buffer = ColumnBuffer(columns)
-        self.names = self.buffer.names()
+        self.n_samples = sim.n_samples
+        self.buffer = FrameBuffer(columns, fmt, samples_per_frame, self.n_samples)
         self.fmt = fmt
         self.frame_samples = samples_per_frame
-        self.n_samples = sim.n_samples
-        self.n_frames = math.ceil(self.n_samples / samples_per_frame)
-        self.mask = (1 << len(columns)) - 1
+        self.n_frames = self.buffer.n_frames
         self.next_seq = 0
         self.blocks = 0
         self.block_seconds = 0.0  # wall time of the last generated block (for the engine's lead)
@@ -157,7 +156,7 @@ class FrameSource:
         return self.buffer.rows
 
     def generate(self) -> bool:
-        """Append the next generation block; False when the simulation is over."""
+        """Append the next generation block (its frames encoded); False when the simulation is over."""
         t = time.perf_counter()
         block = self.sim.read_block()
         if block is None:
@@ -179,39 +178,27 @@ class FrameSource:
             raise CloseRequest.from_problem(problem) from None
         return self.produce(max_frames, 0)
 
-    def _rows(self, need: int) -> None:
-        while self.buffer.rows < need:
-            if not self.generate():  # pragma: no cover - n_frames follows n_samples
-                raise RuntimeError(f"the simulation ended {need - self.buffer.rows} samples early")
-
     def produce(self, max_frames: int, skip_until: int, deadline: float = math.inf) -> list[Frame]:
         """Up to ``max_frames`` next frames; frames numbered below ``skip_until`` are passed
-        over (their samples computed, not encoded) and do not count. No new block is started
-        after ``deadline`` (``time.perf_counter``) once one frame was made or skipped: a stream
-        far behind (a long skip) gets the rest in later rounds instead of holding the
-        generation thread - and the GIL - for seconds."""
+        over and do not count. No new block is started after ``deadline``
+        (``time.perf_counter``) once one frame was made or skipped: a stream far behind (a long
+        skip) gets the rest in later rounds instead of holding the generation thread - and the
+        GIL - for seconds."""
         out: list[Frame] = []
-        f = self.frame_samples
-        start_seq = self.next_seq
+        buffer = self.buffer
+        moved = False
         while len(out) < max_frames and not self.exhausted:
-            seq = self.next_seq
-            first = seq * f
-            n = min(f, self.n_samples - first)
-            if self.buffer.rows < n and seq > start_seq and time.perf_counter() > deadline:
-                break
-            self._rows(n)
-            self.next_seq += 1
-            if seq < skip_until:
-                self.buffer.skip(n)
+            if not buffer.frames:
+                if moved and time.perf_counter() > deadline:
+                    break
+                if not self.generate():  # pragma: no cover - n_frames follows n_samples
+                    raise RuntimeError(f"the simulation ended before frame {self.next_seq}")
                 continue
-            parts = self.buffer.take(n)
-            last = self.next_seq == self.n_frames
-            payload: bytes | str
-            if self.fmt == "binary":
-                payload = encode_binary(seq, first, parts, n, last, self.mask)
-            else:
-                payload = encode_json(seq, first, parts, self.names, n, last)
-            out.append((seq, first, n, payload))
+            frame = buffer.take()
+            self.next_seq = frame[0] + 1
+            moved = True
+            if frame[0] >= skip_until:
+                out.append(frame)
         return out
 
 

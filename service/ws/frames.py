@@ -111,96 +111,125 @@ def binary_layout(columns: Sequence[WireColumn]) -> dict[str, Any]:
 Frame = tuple[int, int, int, bytes | str]
 
 
-CHUNK_ROWS = 256  # rows per buffered piece: consumed pieces are freed while the rest waits
+class FrameBuffer:
+    """A stream's frames encoded ahead, a generation block at a time, and the rows of the frame
+    that block left incomplete.
 
-
-class ColumnBuffer:
-    """Rows of the wire columns not yet framed: pieces of ``CHUNK_ROWS`` rows, one C-ordered
-    ``(k, rows)`` matrix per dtype each.
-
-    Filled a generation block at a time (:meth:`append`), drained a frame at a time
-    (:meth:`take`). Holds at most what is not yet framed, rounded up to a piece: a piece is
-    freed as soon as its last row is framed, so a stream holds its unread rows, not a whole
-    block (docs/adr/0001-blocks-and-randomness.md, "Revised").
+    :meth:`append` encodes every frame a block completes at once (binary:
+    :func:`encode_binary_frames`; JSON: :func:`encode_json` a frame each), so the generation
+    thread's Python per frame is a deque's: frames are numbered from 0, frame ``k`` holds
+    samples ``k f .. k f + n - 1``, and the stream's last frame (``n_samples`` reached) is
+    encoded when its rows are in, short or not. A frame's bytes are its rows', so the buffer
+    holds the unread rows' bytes (and each frame's header), a frame at a time: each is freed
+    as it is taken. (It replaced a buffer of rows in 256-row pieces, framed one frame at a time:
+    4.0-4.4 against 1.6-1.7 us of CPU a frame for the bench's 1 kHz stream, docs/adr/0008,
+    "Revised (2026-12-17, third)".)
     """
 
-    def __init__(self, columns: Sequence[WireColumn]) -> None:
+    def __init__(self, columns: Sequence[WireColumn], fmt: FrameFormat, samples_per_frame: int,
+                 n_samples: int) -> None:
         self.columns = tuple(columns)
         groups: dict[str, list[WireColumn]] = {}
         for c in self.columns:
             groups.setdefault(c.dtype, []).append(c)
         self._groups = list(groups.items())
-        self._pieces: deque[list[NDArray[Any]]] = deque()  # each: one (k, r) matrix per group
-        self._pos = 0  # rows of the first piece already taken
-        self._rows = 0
-        self.first_index = 0  # stream index of the first row not yet taken
+        self._names = [[c.name for c in cs] for _, cs in self._groups]
+        self.fmt, self.f, self.n_samples = fmt, samples_per_frame, n_samples
+        self.n_frames = -(-n_samples // samples_per_frame)
+        self.mask = (1 << len(self.columns)) - 1
+        self._frames: deque[tuple[int, int, int, bytes | str]] = deque()
+        self._rest: list[NDArray[Any]] | None = None  # per group (c, r < f) rows of the next frame
+        self._seq = 0  # the next frame to encode
+        self.rows = 0  # rows appended and not yet taken (encoded frames and the rest)
 
     @property
-    def rows(self) -> int:
-        return self._rows
+    def frames(self) -> int:
+        return len(self._frames)
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the pieces held (the unread rows, rounded up to whole pieces)."""
-        return sum(m.nbytes for piece in self._pieces for m in piece)
+        rest = sum(m.nbytes for m in self._rest) if self._rest is not None else 0
+        return sum(len(fr[3]) for fr in self._frames) + rest
 
     def append(self, block: SampleBlock) -> None:
-        sources = [[c.source.get(block) for c in cs] for _, cs in self._groups]
-        for a in range(0, block.n, CHUNK_ROWS):
-            b = min(block.n, a + CHUNK_ROWS)
-            piece = []
-            for (dt, cs), cols in zip(self._groups, sources, strict=True):
-                m = np.empty((len(cs), b - a), dtype=dt)
-                for j, col in enumerate(cols):
-                    m[j] = col[a:b]
-                piece.append(m)
-            self._pieces.append(piece)
-        self._rows += block.n
+        parts = []
+        for g, (dt, cs) in enumerate(self._groups):
+            rest = self._rest[g] if self._rest is not None else None
+            r = 0 if rest is None else rest.shape[1]
+            m = np.empty((len(cs), r + block.n), dtype=dt)
+            if rest is not None:
+                m[:, :r] = rest
+            for j, c in enumerate(cs):
+                m[j, r:] = c.source.get(block)
+            parts.append(m)
+        self.rows += block.n
+        total = parts[0].shape[1]
+        f, seq = self.f, self._seq
+        first = seq * f
+        k = total // f
+        if first + total >= self.n_samples:  # the stream's end: its last frame too
+            k = self.n_frames - seq
+        full = min(k, total // f)
+        if full:
+            self._encode(seq, [m[:, :full * f] for m in parts], f, full, seq + full == self.n_frames)
+        if k > full:  # the short last frame
+            self._encode(seq + full, [m[:, full * f:] for m in parts], total - full * f, 1, True)
+        self._seq = seq + k
+        used = k * f
+        self._rest = [m[:, used:].copy() for m in parts] if used < total else None
 
-    def _advance(self, n: int, keep: bool) -> list[list[NDArray[Any]]]:
-        """Consume ``n`` rows (at most what is buffered); the views taken if ``keep``."""
-        out = []
-        while n > 0 and self._pieces:
-            head = self._pieces[0]
-            width = head[0].shape[1]
-            t = min(n, width - self._pos)
-            if keep:
-                out.append([m[:, self._pos:self._pos + t] for m in head])
-            self._pos += t
-            self._rows -= t
-            self.first_index += t
-            n -= t
-            if self._pos == width:
-                self._pieces.popleft()
-                self._pos = 0
-        return out
+    def _encode(self, seq: int, parts: list[NDArray[Any]], n: int, k: int, last: bool) -> None:
+        first = seq * self.f
+        if self.fmt == "binary":
+            payloads: list[bytes | str] = list(encode_binary_frames(seq, first, parts, n, k, last, self.mask))
+        else:
+            payloads = [encode_json(seq + i, first + i * n, [p[:, i * n:(i + 1) * n] for p in parts],
+                                    self._names, n, last and i == k - 1) for i in range(k)]
+        self._frames.extend((seq + i, first + i * n, n, b) for i, b in enumerate(payloads))
 
-    def take(self, n: int) -> list[NDArray[Any]]:
-        """The next ``n`` rows (fewer at the end) as ``(k, n)`` arrays, one per dtype group
-        (views of one piece, or a copy joining two)."""
-        parts = self._advance(n, keep=True)
-        if not parts:
-            return [np.empty((len(cs), 0), dtype=dt) for dt, cs in self._groups]
-        if len(parts) == 1:
-            return parts[0]
-        return [np.concatenate([p[g] for p in parts], axis=1) for g in range(len(self._groups))]
-
-    def skip(self, n: int) -> int:
-        """Drop the next ``n`` rows (fewer at the end); returns how many went."""
-        k = min(n, self._rows)
-        self._advance(k, keep=False)
-        return k
-
-    def names(self) -> list[list[str]]:
-        return [[c.name for c in cs] for _, cs in self._groups]
+    def take(self) -> tuple[int, int, int, bytes | str]:
+        """The next frame (there must be one: :attr:`frames`)."""
+        fr = self._frames.popleft()
+        self.rows -= fr[2]
+        return fr
 
 
 def encode_binary(seq: int, first: int, parts: list[NDArray[Any]], n: int, last: bool, mask: int) -> bytes:
-    """Header + column-major payload (``parts``: ``(k, n)`` matrices, C order = column-major)."""
+    """One frame: header + column-major payload (``parts``: ``(k, n)`` matrices, C order =
+    column-major). The layout's plain statement, for clients and tests; the service encodes a
+    block's frames at once (:func:`encode_binary_frames`, tested equal to this)."""
     payload = b"".join(p.tobytes() for p in parts)
     head = HEADER.pack(MAGIC, FRAME_VERSION, FLAG_LAST if last else 0, HEADER_BYTES, seq, n, first,
                        mask, len(payload))
     return head + payload
+
+
+def encode_binary_frames(seq: int, first: int, parts: list[NDArray[Any]], n: int, k: int, last: bool,
+                         mask: int) -> list[bytes]:
+    """``k`` consecutive frames of ``n`` samples each - frame ``seq + i`` starts at sample
+    ``first + i n`` - from ``parts``, ``(c, k n)`` matrices of their rows (one per dtype group);
+    ``last``: the final one is the stream's last.
+
+    The bytes of :func:`encode_binary` frame by frame (tested), written for all ``k`` frames at
+    once into one ``(k, frame bytes)`` array: a header template, the frame numbers and first
+    samples as two column writes, each group's payload as one strided copy."""
+    sizes = [p.shape[0] * n * p.dtype.itemsize for p in parts]
+    payload = sum(sizes)
+    width = HEADER_BYTES + payload
+    out = np.empty((k, width), dtype=np.uint8)
+    out[:, :HEADER_BYTES] = np.frombuffer(
+        HEADER.pack(MAGIC, FRAME_VERSION, 0, HEADER_BYTES, 0, n, 0, mask, payload), dtype=np.uint8)
+    out[:, 8:12].view("<u4")[:, 0] = np.arange(seq, seq + k, dtype=np.uint32)
+    out[:, 16:24].view("<u8")[:, 0] = np.arange(k, dtype=np.uint64) * n + first
+    if last:
+        out[k - 1, 5] = FLAG_LAST
+    off = HEADER_BYTES
+    for p, size in zip(parts, sizes, strict=True):
+        c, item = p.shape[0], p.dtype.itemsize
+        dst = np.ndarray((k, c, n), dtype=p.dtype, buffer=out, offset=off, strides=(width, n * item, item))
+        dst[...] = p.reshape(c, k, n).transpose(1, 0, 2)
+        off += size
+    return [row.tobytes() for row in out]
 
 
 def encode_json(seq: int, first: int, parts: list[NDArray[Any]], names: list[list[str]], n: int,
