@@ -115,15 +115,15 @@ class FrameBuffer:
     """A stream's frames encoded ahead, a generation block at a time, and the rows of the frame
     that block left incomplete.
 
-    :meth:`append` encodes every frame a block completes at once (binary:
-    :func:`encode_binary_frames`; JSON: :func:`encode_json` a frame each), so the generation
-    thread's Python per frame is a deque's: frames are numbered from 0, frame ``k`` holds
-    samples ``k f .. k f + n - 1``, and the stream's last frame (``n_samples`` reached) is
-    encoded when its rows are in, short or not. A frame's bytes are its rows', so the buffer
-    holds the unread rows' bytes (and each frame's header), a frame at a time: each is freed
-    as it is taken. (It replaced a buffer of rows in 256-row pieces, framed one frame at a time:
-    4.0-4.4 against 1.6-1.7 us of CPU a frame for the bench's 1 kHz stream, docs/adr/0008,
-    "Revised (2026-12-17, third)".)
+    :meth:`append` encodes every binary frame a block completes at once
+    (:func:`encode_binary_frames`; JSON frames, whose text is ~2.5x the rows, are encoded one
+    by one as they are taken), so the generation thread's Python per frame is a deque's:
+    frames are numbered from 0, frame ``k`` holds samples ``k f .. k f + n - 1``, and the
+    stream's last frame (``n_samples`` reached) is made when its rows are in, short or not.
+    A binary frame's bytes are its rows' (and a 32-byte header), so the buffer holds the
+    unread rows, a frame at a time: each is freed as it is taken. (It replaced a buffer of
+    rows in 256-row pieces, framed one frame at a time: 4.0-4.4 against 1.6-1.7 us of CPU a
+    frame for the bench's 1 kHz stream, docs/adr/0008, "Revised (2026-12-17, third)".)
     """
 
     def __init__(self, columns: Sequence[WireColumn], fmt: FrameFormat, samples_per_frame: int,
@@ -137,7 +137,8 @@ class FrameBuffer:
         self.fmt, self.f, self.n_samples = fmt, samples_per_frame, n_samples
         self.n_frames = -(-n_samples // samples_per_frame)
         self.mask = (1 << len(self.columns)) - 1
-        self._frames: deque[tuple[int, int, int, bytes | str]] = deque()
+        # (seq, first, n, payload): bytes, or for JSON the frame's rows (one view per group)
+        self._frames: deque[tuple[int, int, int, Any]] = deque()
         self._rest: list[NDArray[Any]] | None = None  # per group (c, r < f) rows of the next frame
         self._seq = 0  # the next frame to encode
         self.rows = 0  # rows appended and not yet taken (encoded frames and the rest)
@@ -149,7 +150,8 @@ class FrameBuffer:
     @property
     def nbytes(self) -> int:
         rest = sum(m.nbytes for m in self._rest) if self._rest is not None else 0
-        return sum(len(fr[3]) for fr in self._frames) + rest
+        return sum(len(fr[3]) if isinstance(fr[3], bytes) else sum(p.nbytes for p in fr[3])
+                   for fr in self._frames) + rest
 
     def append(self, block: SampleBlock) -> None:
         parts = []
@@ -181,17 +183,19 @@ class FrameBuffer:
     def _encode(self, seq: int, parts: list[NDArray[Any]], n: int, k: int, last: bool) -> None:
         first = seq * self.f
         if self.fmt == "binary":
-            payloads: list[bytes | str] = list(encode_binary_frames(seq, first, parts, n, k, last, self.mask))
-        else:
-            payloads = [encode_json(seq + i, first + i * n, [p[:, i * n:(i + 1) * n] for p in parts],
-                                    self._names, n, last and i == k - 1) for i in range(k)]
-        self._frames.extend((seq + i, first + i * n, n, b) for i, b in enumerate(payloads))
+            payloads = encode_binary_frames(seq, first, parts, n, k, last, self.mask)
+            self._frames.extend((seq + i, first + i * n, n, b) for i, b in enumerate(payloads))
+        else:  # JSON text is ~2.5x the rows: encoded when taken, the rows (views) kept till then
+            self._frames.extend((seq + i, first + i * n, n, [p[:, i * n:(i + 1) * n] for p in parts])
+                                for i in range(k))
 
     def take(self) -> tuple[int, int, int, bytes | str]:
         """The next frame (there must be one: :attr:`frames`)."""
-        fr = self._frames.popleft()
-        self.rows -= fr[2]
-        return fr
+        seq, first, n, payload = self._frames.popleft()
+        self.rows -= n
+        if isinstance(payload, list):
+            payload = encode_json(seq, first, payload, self._names, n, seq == self.n_frames - 1)
+        return seq, first, n, payload
 
 
 def encode_binary(seq: int, first: int, parts: list[NDArray[Any]], n: int, last: bool, mask: int) -> bytes:
