@@ -61,6 +61,7 @@ import math
 import multiprocessing as mp
 import os
 import resource
+import select
 import socket
 import struct
 import subprocess
@@ -73,7 +74,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
-from ws_client import OP_BINARY, LeanClient
+from ws_client import CLOSE_TIMEOUT_S, OP_BINARY, Connection
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_1K: dict[str, Any] = {
@@ -85,6 +86,9 @@ FRAME_SAMPLES = 50  # 50 ms frames at 1 kHz
 RUN_SLACK_S = 60.0  # a run ends this long after its streams should have: later samples count as lost
 STARTUP_S = 60.0  # a server's start (imports, numba cache, workers) on a busy machine
 OPEN_TIMEOUT_S = 60.0  # the TCP connect, then the handshake, each: a crowd connecting to a busy server
+RAMP_BATCH, RAMP_S = 50, 0.05  # a client process opens 50 connections per 50 ms: no SYN burst
+RECV_BYTES = 262_144  # one recv_into: a few dozen 2.8 kB frames at most under load
+TICK_S = 0.1  # the client loop's longest sleep: how often it looks at its deadlines
 SETTLE_S = 5.0  # the steady state starts this long after the last stream started (its start-up
 # transient shows in the time to start and in the per-tenth p99 line, which cover it)
 
@@ -244,98 +248,177 @@ class ClientResult:
     error: str | None = None
 
 
-async def _one_client(url: str, doc: dict[str, Any], go: asyncio.Future[float], res: ClientResult,
-                      connected: asyncio.Event, count: list[int], n: int) -> None:
-    """One stream over the lean client (bench/ws_client.py): connect, report, wait for ``go``,
-    send ``start``, record every message until ``end``. Frames are handled as they arrive, in
-    ``data_received``: a binary frame's header only (magic, ``n``, ``first_sample``)."""
-    loop = asyncio.get_running_loop()
-    arrivals: list[float] = []
-    late: list[float] = []
-    ended: asyncio.Future[None] = loop.create_future()
-    hdr = struct.Struct("<IIQ")  # seq, n, first_sample at offset 8 (service/ws/frames.py HEADER)
-    t0 = per_s = math.nan
-    counted = False
-    client: LeanClient | None = None
+class Recorder:
+    """One stream's messages into its ``ClientResult`` (pure: fed ``(opcode, value, arrival)``).
 
-    def arrived() -> None:  # connected, or failed to: the process reports once all have
-        nonlocal counted
-        if not counted:
-            counted = True
-            count[0] += 1
-            if count[0] >= n:
-                connected.set()
+    The first message must be ``start`` (its arrival is ``t0``); a binary frame is read by its
+    header only (magic, ``n``, ``first_sample``: service/ws/frames.py HEADER) and counts ``n``
+    samples, arriving ``arrival - t0 - (first_sample + n) / rate`` late; ``gap`` messages are
+    counted; ``end`` sets ``ended``. ``finish`` stores the arrays and ``t_end``.
+    """
 
-    def on_message(op: int, m: Any, now: float) -> None:
-        nonlocal t0, per_s
-        if op == OP_BINARY and m[:4] == b"IMUF":  # binary frame: header only
-            _, k, first = hdr.unpack_from(m, 8)
-            res.received += k
-            arrivals.append(now)
-            late.append(now - t0 - (first + k) / per_s)
+    _HDR = struct.Struct("<IIQ")  # seq, n, first_sample at offset 8 (service/ws/frames.py HEADER)
+
+    def __init__(self, res: ClientResult) -> None:
+        self.res = res
+        self.ended = False
+        self._t0 = self._per_s = math.nan
+        self._arrivals: list[float] = []
+        self._late: list[float] = []
+
+    def message(self, op: int, m: Any, now: float) -> None:
+        if op == OP_BINARY and m[:4] == b"IMUF":
+            _, k, first = self._HDR.unpack_from(m, 8)
+            self.res.received += k
+            self._arrivals.append(now)
+            self._late.append(now - self._t0 - (first + k) / self._per_s)
             return
         d = json.loads(m)
-        if math.isnan(t0):
+        if math.isnan(self._t0):
             if d.get("type") != "start":
                 raise RuntimeError(f"no start message: {d}")
-            t0 = res.t_start = now
-            res.expected = d["n_samples"]
-            per_s = d["output_rate_hz"]
+            self._t0 = self.res.t_start = now
+            self.res.expected = d["n_samples"]
+            self._per_s = d["output_rate_hz"]
         elif d["type"] == "gap":
-            res.gaps += 1
-        elif d["type"] == "end" and not ended.done():
-            ended.set_result(None)
+            self.res.gaps += 1
+        elif d["type"] == "end":
+            self.ended = True
+
+    def finish(self, now: float) -> None:
+        self.res.t_end = now
+        self.res.arrivals = np.asarray(self._arrivals)
+        self.res.lateness = np.asarray(self._late, dtype=np.float32)
+
+
+def stream_clients(url: str, docs: list[dict[str, Any]], conn: Any, timeout_s: float) -> list[ClientResult]:
+    """Every doc as one stream from this thread: one ``select.epoll`` loop over non-blocking
+    sockets (bench/ws_client.py ``Connection``), no event loop.
+
+    Connect and handshake every stream (``RAMP_BATCH`` new connections per ``RAMP_S``: the
+    server never sees one SYN burst; each step within ``OPEN_TIMEOUT_S``; a failure is that
+    stream's error), ``conn.send("connected")``, take the go time from ``conn.recv()`` (the
+    sockets served meanwhile), send every ``start`` at it. Then: ``recv_into`` one shared
+    buffer, one ``time.monotonic()`` per ``recv`` for every message it completes; on ``end`` a
+    close, on the server's close an echo (and an error if it came before ``end``), then the
+    server's TCP close awaited for ``CLOSE_TIMEOUT_S``; an EOF or reset before ``end`` is an
+    error naming it. What arrived ``timeout_s`` after the go time counts; every socket closed.
+    """
+    u = urlsplit(url)
+    host, port, path = u.hostname or "127.0.0.1", u.port or 80, u.path or "/"
+    n = len(docs)
+    results = [ClientResult() for _ in docs]
+    recs = [Recorder(r) for r in results]
+    texts = [json.dumps(d) for d in docs]
+    conns: dict[int, Connection] = {}  # stream index -> its live connection
+    by_fd: dict[int, int] = {}  # socket fd -> stream index
+    deadlines: dict[int, float] = {}  # stream index -> when its connect, handshake or close gives up
+    opening: set[int] = set()
+    buf = bytearray(RECV_BYTES)
+    view = memoryview(buf)
+    ep = select.epoll()
+    pipe_fd = conn.fileno()
+    go: list[float] = []
+
+    def drop(i: int, now: float, error: BaseException | None = None) -> None:
+        if error is not None and results[i].error is None and not recs[i].ended:
+            results[i].error = f"{type(error).__name__}: {error}"
+        c = conns.pop(i)
+        by_fd.pop(c.fileno(), None)
+        ep.unregister(c.fileno())
+        c.sock.close()
+        opening.discard(i)
+        deadlines.pop(i, None)
+        recs[i].finish(now)
+
+    def on_event(i: int, now: float) -> None:
+        c = conns[i]
+        if not c.handshake_sent:  # writable: the connect is done
+            c.send_handshake()
+            ep.modify(c.fileno(), select.EPOLLIN)
+            deadlines[i] = now + OPEN_TIMEOUT_S
+            return
+        got = c.sock.recv_into(buf)
+        if got == 0:
+            if recs[i].ended or c.close_received:
+                drop(i, now)
+                return
+            raise ConnectionError("the server closed TCP before the end")
+        for op, m in c.receive(view[:got]):
+            recs[i].message(op, m, now)
+        if c.opened and i in opening:
+            opening.discard(i)
+            deadlines.pop(i, None)
+        if c.close_received and not recs[i].ended and results[i].error is None:
+            results[i].error = f"ConnectionError: closed before the end (close code {c.close_code})"
+        if (recs[i].ended or c.close_received) and i not in deadlines:
+            c.close(1000)  # no-op after an echo; the server now closes TCP
+            deadlines[i] = now + CLOSE_TIMEOUT_S
+
+    def pump(timeout: float) -> None:
+        for fd, _ in ep.poll(max(0.0, timeout)):
+            now = time.monotonic()
+            if fd == pipe_fd:
+                go.append(conn.recv())
+                ep.unregister(pipe_fd)
+                continue
+            i = by_fd.get(fd)
+            if i is None:
+                continue  # dropped by an earlier event of this poll
+            try:
+                on_event(i, now)
+            except Exception as exc:  # a broken stream is a figure too
+                drop(i, now, exc)
+        now = time.monotonic()
+        for i in [i for i, t in deadlines.items() if now > t]:
+            step = "connect or handshake" if i in opening else "TCP close after the close frames"
+            drop(i, now, TimeoutError(f"no {step} in time"))
 
     try:
-        u = urlsplit(url)
-        host, port = u.hostname or "127.0.0.1", u.port or 80
-        _, c = await asyncio.wait_for(loop.create_connection(
-            lambda: LeanClient(f"{host}:{port}", u.path or "/", on_message), host, port), OPEN_TIMEOUT_S)
-        client = c
-        await asyncio.wait_for(c.opened, OPEN_TIMEOUT_S)
-        arrived()
-        t_go = await go
-        await asyncio.sleep(max(0.0, t_go - time.monotonic()))
-        res.t_sent = time.monotonic()
-        c.send_text(json.dumps(doc))
-        await asyncio.wait([ended, c.closed], return_when=asyncio.FIRST_COMPLETED)
-        if not ended.done():  # the connection went before the end message
-            raise c.error or ConnectionError(f"closed before the end (close code {c.close_code})")
-        await c.close()
-    except Exception as exc:  # a broken stream is a figure too
-        res.error = f"{type(exc).__name__}: {exc}"
-        arrived()
+        t_next = time.monotonic()
+        for k in range(n):
+            if k % RAMP_BATCH == 0:
+                while time.monotonic() < t_next:
+                    pump(t_next - time.monotonic())
+                t_next = time.monotonic() + RAMP_S
+            now = time.monotonic()
+            try:
+                c = Connection(host, port, path)
+            except OSError as exc:
+                results[k].error = f"{type(exc).__name__}: {exc}"
+                recs[k].finish(now)
+                continue
+            conns[k], by_fd[c.fileno()], deadlines[k] = c, k, now + OPEN_TIMEOUT_S
+            opening.add(k)
+            ep.register(c.fileno(), select.EPOLLOUT)
+        while opening:
+            pump(TICK_S)
+        conn.send("connected")
+        ep.register(pipe_fd, select.EPOLLIN)
+        while not go:
+            pump(TICK_S)
+        while time.monotonic() < go[0]:
+            pump(go[0] - time.monotonic())
+        for i in list(conns):
+            results[i].t_sent = time.monotonic()
+            try:
+                conns[i].send_text(texts[i])
+            except OSError as exc:
+                drop(i, time.monotonic(), exc)
+        t_stop = go[0] + timeout_s
+        while conns and time.monotonic() < t_stop:
+            pump(min(TICK_S, t_stop - time.monotonic()))
     finally:
-        if client is not None:
-            client.abort()  # no-op once closed; a cancelled (timed-out) run leaves no socket open
-        res.t_end = time.monotonic()
-        res.arrivals = np.asarray(arrivals)
-        res.lateness = np.asarray(late, dtype=np.float32)
+        now = time.monotonic()
+        for i in list(conns):  # the run's timeout: what arrived by then counts
+            drop(i, now)
+        ep.close()
+    return results
 
 
 def client_process(url: str, docs: list[dict[str, Any]], conn: Any, timeout_s: float) -> None:
-    """One client process: connect every stream, report, wait for the go time, run, send results."""
-    async def main() -> list[ClientResult]:
-        loop = asyncio.get_running_loop()
-        go: asyncio.Future[float] = loop.create_future()
-        connected = asyncio.Event()
-        count = [0]
-        results = [ClientResult() for _ in docs]
-        tasks = []
-        for i, (doc, r) in enumerate(zip(docs, results, strict=True)):
-            tasks.append(asyncio.create_task(_one_client(url, doc, go, r, connected, count, len(docs))))
-            if i % 50 == 49:
-                await asyncio.sleep(0.05)  # connect in a quick ramp, not one SYN burst
-        await connected.wait()
-        conn.send("connected")
-        go.set_result(await loop.run_in_executor(None, conn.recv))
-        try:
-            await asyncio.wait_for(asyncio.gather(*tasks), timeout_s)
-        except TimeoutError:  # what arrived by then counts
-            pass
-        return results
-
-    conn.send(asyncio.run(main()))
+    """One client process: its streams from one thread (``stream_clients``), results sent back."""
+    conn.send(stream_clients(url, docs, conn, timeout_s))
 
 
 def run_clients(url: str, docs: list[dict[str, Any]], procs: int, timeout_s: float) -> list[ClientResult]:

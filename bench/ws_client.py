@@ -15,24 +15,23 @@ docstring); this one parses frames where they lie:
   7-, 16- and 64-bit lengths, fragmented messages reassembled, control frames (which may come
   between fragments) returned at once; of a binary message only its first ``head_bytes``
   bytes are kept (a frame header: the payload is skipped, never copied);
-- ``LeanClient``: an ``asyncio.Protocol`` over them: answers pings with a pong of the same
-  payload and a close with a close, and hands every text or binary message to a callback
-  with one ``time.monotonic()`` per ``data_received`` call (the arrival of every message
-  completed by those bytes).
+- ``Connection``: one connection over a non-blocking socket for a caller's ``select.epoll``
+  loop (no asyncio: its event loop alone cost more per frame than this parsing, figures in
+  bench/bench_streams.py's docstring): the connect and handshake, then bytes in, messages out;
+  answers pings with a pong of the same payload and a close with a close.
 
-Pure functions and a reader fed bytes (no I/O, no clock) so they are tested against the
+Pure functions, and a reader fed bytes (no I/O, no clock), so they are tested against the
 ``websockets`` package's own frame serialiser and parser (tests/test_bench_client.py).
 """
 
 from __future__ import annotations
 
-import asyncio
 import base64
+import errno
 import hashlib
 import os
+import socket
 import struct
-import time
-from collections.abc import Callable
 from typing import Any
 
 OP_CONT, OP_TEXT, OP_BINARY, OP_CLOSE, OP_PING, OP_PONG = 0x0, 0x1, 0x2, 0x8, 0x9, 0xA
@@ -135,7 +134,7 @@ class FrameReader:
         self._kept = 0  # bytes in _parts (binary: at most head_bytes)
         self._size = 0  # payload bytes of the message so far
 
-    def feed(self, data: bytes) -> list[Message]:
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Message]:
         """The messages ``data`` completes, in order; raises ``ProtocolError`` on a bad frame."""
         buf = self._buf
         buf += data
@@ -208,103 +207,96 @@ class FrameReader:
             raise ProtocolError(f"a text message that is not UTF-8: {exc}") from None
 
 
-# ------------------------------------------------------------------------------- protocol
+# ----------------------------------------------------------------------------- connection
 
-class LeanClient(asyncio.Protocol):
-    """One WebSocket connection: ``loop.create_connection(lambda: LeanClient(...), host, port)``,
-    then ``await opened``; ``on_message(opcode, value, arrival)`` gets every text (str) and
-    binary (its head) message, ``arrival`` one ``time.monotonic()`` per ``data_received``.
+class Connection:
+    """One client WebSocket over a non-blocking socket, driven by the caller's ``select.epoll``
+    loop (bench/bench_streams.py ``stream_clients``): no event loop, no callback, no task.
 
-    Pings are answered with a pong of the same payload (the service closes a client that does
-    not answer its pings), a server's close with a close of the same code. ``closed`` is done
-    when the connection is gone; ``error`` then says why, if it broke (an exception raised by
-    ``on_message`` breaks it too), ``close_code`` what the server's close frame said.
+    ``Connection(host, port, path)`` starts the TCP connect; register ``fileno()`` for writing,
+    and once it is writable call ``send_handshake()`` (which raises if the connect failed), then
+    register it for reading and hand every ``recv`` to ``receive(data)``: it returns the text
+    (str) and binary (the first ``head_bytes`` bytes) messages those bytes complete, once the
+    handshake's ``101`` has come (``opened``). Pings are answered with a pong of the same payload
+    (the service closes a client that does not answer its pings), a server's close with a close
+    of the same code (``close_received``, ``close_code``); nothing after a close is read
+    (section 5.5.1). ``close(code)`` sends a close; the server then closes TCP (a ``recv`` of 0
+    bytes) and the caller closes the socket.
+
+    What the client sends (a handshake, a start document, pongs, a close: a few hundred bytes)
+    goes straight to the socket; a send the kernel cannot take whole (the server stopped
+    reading a buffer's worth of it) raises ``ConnectionError`` rather than losing a byte.
     """
 
-    def __init__(self, host: str, path: str, on_message: Callable[[int, Any, float], None],
-                 head_bytes: int = 32) -> None:
-        loop = asyncio.get_running_loop()
-        self.opened: asyncio.Future[None] = loop.create_future()
-        self.closed: asyncio.Future[None] = loop.create_future()
-        self.error: BaseException | None = None
-        self.close_code: int | None = None
-        self._host, self._path, self._on_message = host, path, on_message
+    def __init__(self, host: str, port: int, path: str, head_bytes: int = 32) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setblocking(False)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as asyncio's transports
         self._key = base64.b64encode(os.urandom(16)).decode()
+        self._request = handshake_request(f"{host}:{port}", path, self._key)
         self._reader = FrameReader(head_bytes)
         self._head = bytearray()  # the handshake response so far
-        self._transport: asyncio.Transport | None = None
-        self._close_sent = self._close_received = False
+        self.handshake_sent = self.opened = False
+        self.close_sent = self.close_received = False
+        self.close_code: int | None = None
+        err = self.sock.connect_ex((host, port))
+        if err not in (0, errno.EINPROGRESS):
+            self.sock.close()
+            raise ConnectionError(err, f"connect to {host}:{port}: {os.strerror(err)}")
 
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self._transport = transport
-        transport.write(handshake_request(self._host, self._path, self._key))
+    def fileno(self) -> int:
+        return self.sock.fileno()
 
-    def data_received(self, data: bytes) -> None:
-        now = time.monotonic()
-        try:
-            if not self.opened.done():
-                self._head += data
-                end = self._head.find(b"\r\n\r\n")
-                if end < 0:
-                    if len(self._head) > MAX_HANDSHAKE_BYTES:
-                        raise ProtocolError(f"no end of the handshake response in {len(self._head)} bytes")
-                    return
-                check_handshake(bytes(self._head[:end]), self._key)
-                data = bytes(self._head[end + 4:])
-                self.opened.set_result(None)
-            if self._close_received:
-                return  # nothing follows a close (section 5.5.1)
-            for op, value in self._reader.feed(data):
-                if op == OP_TEXT or op == OP_BINARY:
-                    self._on_message(op, value, now)
-                elif op == OP_PING:
-                    self._send(OP_PONG, value)
-                elif op == OP_CLOSE:
-                    self._close_received = True
-                    self.close_code = parse_close(value)[0]
-                    if not self._close_sent:  # echo the code (section 5.5.1); no code: no body
-                        self._send(OP_CLOSE, value[:2])
-                        self._close_sent = True
-                    return  # the server now closes TCP
-        except Exception as exc:  # a broken protocol or a failed callback ends the connection
-            self._fail(exc)
+    def send_handshake(self) -> None:
+        """The socket is writable: the connect is done (or failed: raised); send the opening GET."""
+        err = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if err:
+            raise ConnectionError(err, f"connect: {os.strerror(err)}")
+        self.handshake_sent = True
+        self._write(self._request)
+
+    def receive(self, data: bytes | bytearray | memoryview) -> list[Message]:
+        """The text and binary messages ``data`` (the next bytes from the server) completes."""
+        if not self.opened:
+            self._head += data
+            end = self._head.find(b"\r\n\r\n")
+            if end < 0:
+                if len(self._head) > MAX_HANDSHAKE_BYTES:
+                    raise ProtocolError(f"no end of the handshake response in {len(self._head)} bytes")
+                return []
+            check_handshake(bytes(self._head[:end]), self._key)
+            data, self.opened = bytes(self._head[end + 4:]), True
+            self._head = bytearray()
+        if self.close_received:
+            return []  # nothing follows a close (section 5.5.1)
+        out: list[Message] = []
+        for op, value in self._reader.feed(data):
+            if op == OP_TEXT or op == OP_BINARY:
+                out.append((op, value))
+            elif op == OP_PING:
+                self._send(OP_PONG, value)
+            elif op == OP_CLOSE:
+                self.close_received = True
+                self.close_code = parse_close(value)[0]
+                if not self.close_sent:  # echo the code (section 5.5.1); no code: no body
+                    self.close_sent = True
+                    self._send(OP_CLOSE, value[:2])
+                break
+        return out
 
     def send_text(self, text: str) -> None:
         self._send(OP_TEXT, text.encode())
 
-    async def close(self, code: int = 1000) -> None:
-        """Send a close (unless one was), wait for the server to close TCP, abort if it does not."""
-        if self._transport is None or self.closed.done():
-            return
-        if not self._close_sent:
-            self._close_sent = True
+    def close(self, code: int = 1000) -> None:
+        """Send a close (unless one was sent); the server answers and closes TCP."""
+        if not self.close_sent:
+            self.close_sent = True
             self._send(OP_CLOSE, close_payload(code))
-        try:
-            await asyncio.wait_for(asyncio.shield(self.closed), CLOSE_TIMEOUT_S)
-        except TimeoutError:
-            self._transport.abort()
-
-    def abort(self) -> None:
-        if self._transport is not None:
-            self._transport.abort()
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        if self.error is None and exc is not None:
-            self.error = exc
-        if not self.opened.done():
-            self.opened.set_exception(self.error or ConnectionError("closed during the handshake"))
-        if not self.closed.done():
-            self.closed.set_result(None)
 
     def _send(self, opcode: int, payload: bytes) -> None:
-        assert self._transport is not None
-        self._transport.write(client_frame(opcode, payload, os.urandom(4)))
+        self._write(client_frame(opcode, payload, os.urandom(4)))
 
-    def _fail(self, exc: BaseException) -> None:
-        if self.error is None:
-            self.error = exc
-        if not self.opened.done():
-            self.opened.set_exception(exc)
-        if self._transport is not None:
-            self._transport.abort()
+    def _write(self, data: bytes) -> None:
+        sent = self.sock.send(data)  # BlockingIOError (an OSError) when the buffer is full
+        if sent < len(data):
+            raise ConnectionError(f"the socket took {sent} of {len(data)} bytes: the server is not reading")

@@ -4,16 +4,20 @@ Its frames are checked against a reference implementation, the ``websockets`` pa
 sans-I/O layer: server frames serialised by ``websockets.frames.Frame.serialize`` are parsed
 by our ``FrameReader``; our client frames are parsed back by ``Frame.parse``; our handshake
 request is answered by ``websockets.server.ServerProtocol``. Then the whole client, through
-``_one_client`` and ``run_clients`` as the bench runs it: against a ``websockets`` server on
-127.0.0.1 that pings, fragments and closes, against ``imutwin serve`` and against the bench's
+``stream_clients`` (its ``select.epoll`` loop) and ``run_clients`` as the bench runs it:
+against a ``websockets`` server on 127.0.0.1 that pings, fragments, closes, refuses and drops
+TCP, against ``imutwin serve`` and against the bench's
 floor app (each in a process of its own, bounded: two 1 s streams).
 """
 
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import json
 import math
+import multiprocessing
+import socket
 import sys
 import time
 from collections.abc import Iterator
@@ -163,18 +167,23 @@ def _check_streams(results: list[bench_streams.ClientResult], frame_samples: int
         assert r.t_sent <= r.t_start <= r.arrivals[0] and r.arrivals[-1] <= r.t_end
 
 
+def _drive(url: str, docs: list[dict[str, Any]]) -> list[bench_streams.ClientResult]:
+    """``stream_clients`` (the bench's client loop) in a thread, the go time through a pipe as
+    ``run_clients`` sends it; returns its results."""
+    ours, theirs = multiprocessing.Pipe()
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        future = pool.submit(bench_streams.stream_clients, url, docs, theirs, WAIT_S)
+        assert ours.poll(WAIT_S) and ours.recv() == "connected"
+        ours.send(time.monotonic())
+        return future.result(timeout=2 * WAIT_S)
+
+
 def _run_against(handler: Any, **serve_options: Any) -> bench_streams.ClientResult:
-    """``_one_client`` against a ``websockets`` server on 127.0.0.1 running ``handler``."""
+    """The bench's client loop against a ``websockets`` server on 127.0.0.1 running ``handler``."""
     async def run() -> bench_streams.ClientResult:
         async with serve(handler, "127.0.0.1", 0, compression=None, **serve_options) as server:
             port = server.sockets[0].getsockname()[1]
-            loop = asyncio.get_running_loop()
-            go, connected, res = loop.create_future(), asyncio.Event(), bench_streams.ClientResult()
-            task = asyncio.create_task(bench_streams._one_client(
-                f"ws://127.0.0.1:{port}/v1/streams", {"type": "start"}, go, res, connected, [0], 1))
-            await asyncio.wait_for(connected.wait(), WAIT_S)
-            go.set_result(time.monotonic())
-            await asyncio.wait_for(task, WAIT_S)
+            [res] = await asyncio.to_thread(_drive, f"ws://127.0.0.1:{port}/v1/streams", [{"type": "start"}])
             return res
 
     return asyncio.run(run())
@@ -225,6 +234,58 @@ def test_a_refused_handshake_is_an_error_not_a_hang() -> None:
 
     res = _run_against(handler, process_request=lambda conn, request: conn.respond(429, "too many streams\n"))
     assert res.error is not None and "429" in res.error and math.isnan(res.t_start), res.error
+
+
+def test_an_eof_before_the_end_is_an_error_naming_it() -> None:
+    async def handler(ws: ServerConnection) -> None:
+        await ws.recv()
+        await ws.send(json.dumps({"type": "start", "output_rate_hz": 1000.0, "n_samples": 100}))
+        await ws.send(imuf(0))
+        await asyncio.sleep(0.2)  # the frames leave before TCP goes
+        ws.transport.close()  # TCP closed with no close frame
+
+    res = _run_against(handler)
+    assert res.error is not None and "before the end" in res.error, res.error
+    assert res.received == 50 and len(res.arrivals) == 1 and res.t_end >= res.arrivals[0]
+
+
+def test_a_refused_connect_is_that_streams_error_and_the_others_run() -> None:
+    with socket.socket() as s:  # a port nobody listens on (bound, never listening)
+        s.bind(("127.0.0.1", 0))
+        dead = s.getsockname()[1]
+
+        async def handler(ws: ServerConnection) -> None:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "start", "output_rate_hz": 1000.0, "n_samples": 50}))
+            await ws.send(imuf(0))
+            await ws.send('{"type": "end", "reason": "complete"}')
+            await ws.wait_closed()
+
+        async def run() -> list[bench_streams.ClientResult]:
+            async with serve(handler, "127.0.0.1", 0, compression=None) as server:
+                port = server.sockets[0].getsockname()[1]
+                ok = await asyncio.to_thread(_drive, f"ws://127.0.0.1:{port}/v1/streams", [{"type": "start"}])
+            bad = await asyncio.to_thread(_drive, f"ws://127.0.0.1:{dead}/v1/streams", [{"type": "start"}])
+            return ok + bad
+
+        ok, bad = asyncio.run(run())
+    assert ok.error is None and ok.received == 50
+    assert bad.error is not None and "refused" in bad.error.lower() and math.isnan(bad.t_start), bad.error
+
+
+def test_the_recorder_reads_start_frames_gaps_and_end() -> None:
+    res = bench_streams.ClientResult()
+    rec = bench_streams.Recorder(res)
+    rec.message(OP_TEXT, json.dumps({"type": "start", "output_rate_hz": 1000.0, "n_samples": 100}), 10.0)
+    rec.message(OP_BINARY, imuf(0)[:32], 10.06)  # samples 0-49 due at 10.05 s: 10 ms late
+    rec.message(OP_TEXT, '{"type": "gap", "first_sample": 50, "n": 50}', 10.07)
+    rec.message(OP_TEXT, '{"type": "end"}', 10.1)
+    rec.finish(10.2)
+    assert rec.ended
+    assert (res.t_start, res.expected, res.received, res.gaps, res.t_end) == (10.0, 100, 50, 1, 10.2)
+    assert res.arrivals.tolist() == [10.06] and res.lateness[0] == pytest.approx(0.01, abs=1e-6)
+    with pytest.raises(RuntimeError, match="no start"):
+        bench_streams.Recorder(bench_streams.ClientResult()).message(OP_TEXT, '{"type": "end"}', 0.0)
 
 
 @pytest.fixture(scope="module")
