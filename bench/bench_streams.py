@@ -4,16 +4,19 @@
 The server is ``imutwin serve`` in a subprocess (``--workers N`` passed through: the server
 ``uvicorn_options(settings)`` builds, guarded protocol and all), with the stream limits raised
 for the run through ``IMUTWIN_*``. The clients run in ``--client-procs`` processes of their
-own (asyncio, one connection each), so the client script is not what limits 1,000 streams;
-everything is on this machine, on 127.0.0.1. The clients are measuring equipment on the
-cores they measure (in a deployment they are on other machines), so they are our own lean
-WebSocket client (bench/ws_client.py: frames parsed where they lie as bytes arrive, of a
-binary frame only its header read). Against the floor (300 streams of 15 s, 2 workers,
-alternating runs) it took 29-31 us of CPU per 2,832-byte frame (17-19 us of it user time)
-where the ``websockets`` client took 51-64 us (35-46 us user) at load 0.6-2.2, and 32-47
-against 47-56 us at load 1-2.7 (500 streams of 20 s: 32 against 53 us); a do-nothing
-``asyncio.Protocol`` receiving the same frames costs 14-29 us (10-14 us user): the event
-loop and the kernel's receive are most of what is left. Their CPU is printed beside the
+own, so the client script is not what limits 1,000 streams; everything is on this machine, on
+127.0.0.1. The clients are measuring equipment on the cores they measure (in a deployment
+they are on other machines), so each process is one thread running a ``select.epoll`` loop
+over non-blocking sockets with our lean WebSocket client (bench/ws_client.py: frames parsed
+where they lie as bytes arrive, of a binary frame only its header read; ``stream_clients``).
+Against the floor (2 workers, alternating runs, 2026-12-17 07:45-07:49, load 0.6-2.0) it took
+16-18 us of CPU per 2,832-byte frame (11-13 us of it user time) where the same client on
+asyncio (an ``asyncio.Protocol``) took 34-45 us (20-25 us user) at 300 streams of 15 s, 20
+against 41 us at 500 streams of 20 s, 17 against 37 us at 1,000 streams of 15 s (0.34 against
+0.74 ms per stream-second: a third of a core for the 1,000-stream target's clients, not three
+quarters); the ``websockets`` client took 51-64 us. The floor of such a client, in the same
+sitting: a do-nothing epoll loop receiving the same frames 11-12 us, the same loop running
+``FrameReader`` 12-14 us; the rest is the kernel's receive. Their CPU is printed beside the
 server's. Phases, each printed as it ends:
 
 1. **idle**: ``--idle-starts`` streams started one after another on the idle server: time from
@@ -37,9 +40,9 @@ server's. Phases, each printed as it ends:
 
 Lateness is measured by the client: arrival minus the frame's deadline ``t0 + (first_sample +
 n) / rate``, ``t0`` the arrival of the ``start`` message; an arrival is one ``time.monotonic()``
-per ``data_received`` call, shared by every message its bytes complete (not when a task got
-round to the message: the ``websockets`` client's ``t0`` came late when a crowd started, and
-its floor lateness read p50 -15 and -17 ms in two of five runs). Lost: expected minus received (gaps,
+per ``recv``, shared by every message its bytes complete (not when a task got round to the
+message: the ``websockets`` client's ``t0`` came late when a crowd started, and its floor
+lateness read p50 -15 and -17 ms in two of five runs). Lost: expected minus received (gaps,
 and what had not arrived ``RUN_SLACK_S`` after the streams should have ended). The machine's
 scheduling noise (how late a 1 ms sleep wakes in a lone thread) and the load average are
 printed first and last: on a shared machine they bound every figure.

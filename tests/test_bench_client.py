@@ -6,8 +6,8 @@ by our ``FrameReader``; our client frames are parsed back by ``Frame.parse``; ou
 request is answered by ``websockets.server.ServerProtocol``. Then the whole client, through
 ``stream_clients`` (its ``select.epoll`` loop) and ``run_clients`` as the bench runs it:
 against a ``websockets`` server on 127.0.0.1 that pings, fragments, closes, refuses and drops
-TCP, against ``imutwin serve`` and against the bench's
-floor app (each in a process of its own, bounded: two 1 s streams).
+TCP, against a port nobody listens on, against ``imutwin serve`` and against the bench's floor
+app (each in a process of its own, bounded: two 1 s streams).
 """
 
 from __future__ import annotations
