@@ -6,7 +6,8 @@ by our ``FrameReader``; our client frames are parsed back by ``Frame.parse``; ou
 request is answered by ``websockets.server.ServerProtocol``. Then the whole client, through
 ``stream_clients`` (its ``select.epoll`` loop) and ``run_clients`` as the bench runs it:
 against a ``websockets`` server on 127.0.0.1 that pings, fragments, closes, refuses and drops
-TCP, against a port nobody listens on, against ``imutwin serve`` and against the bench's floor
+TCP, against a port nobody listens on, against raw sockets that never answer the handshake
+or never close TCP after the close frames, against ``imutwin serve`` and against the bench's floor
 app (each in a process of its own, bounded: two 1 s streams).
 """
 
@@ -19,6 +20,7 @@ import math
 import multiprocessing
 import socket
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -271,6 +273,76 @@ def test_a_refused_connect_is_that_streams_error_and_the_others_run() -> None:
         ok, bad = asyncio.run(run())
     assert ok.error is None and ok.received == 50
     assert bad.error is not None and "refused" in bad.error.lower() and math.isnan(bad.t_start), bad.error
+
+
+def _raw_server(serve_one: Any) -> tuple[socket.socket, threading.Thread]:
+    """A listening socket on 127.0.0.1 whose one accepted connection ``serve_one(sock)`` handles
+    in a thread (a server that breaks the protocol in ways ``websockets`` will not)."""
+    listener = socket.create_server(("127.0.0.1", 0))
+
+    def run() -> None:
+        sock, _ = listener.accept()
+        with sock:
+            serve_one(sock)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return listener, thread
+
+
+def test_a_handshake_never_answered_times_out_as_that_streams_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench_streams, "OPEN_TIMEOUT_S", 0.5)  # the bench's 60 s, shortened
+    held = threading.Event()
+
+    def silent(sock: socket.socket) -> None:  # reads the GET, never answers
+        sock.recv(4096)
+        held.wait(WAIT_S)
+
+    listener, thread = _raw_server(silent)
+    with listener:
+        t = time.monotonic()
+        [res] = _drive(f"ws://127.0.0.1:{listener.getsockname()[1]}/v1/streams", [{"type": "start"}])
+        held.set()
+        thread.join(WAIT_S)
+    assert res.error is not None and "handshake" in res.error and math.isnan(res.t_sent), res.error
+    assert res.t_end - t >= 0.5  # it waited its OPEN_TIMEOUT_S
+
+
+def test_a_server_that_never_closes_tcp_after_the_end_is_left_after_the_close_timeout(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench_streams, "CLOSE_TIMEOUT_S", 0.5)  # ws_client's 5 s, shortened
+    got: dict[str, bytes] = {}
+    held = threading.Event()
+
+    def stubborn(sock: socket.socket) -> None:  # a correct stream, then no TCP close
+        head = b""
+        while b"\r\n\r\n" not in head:
+            head += sock.recv(4096)
+        key = next(line.split(b":", 1)[1].strip() for line in head.split(b"\r\n")
+                   if line.lower().startswith(b"sec-websocket-key:"))
+        sock.sendall(b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                     b"Sec-WebSocket-Accept: " + ws_client.accept_value(key.decode()).encode() + b"\r\n\r\n")
+        got["start"] = sock.recv(4096)
+        start = b'{"type": "start", "output_rate_hz": 1000.0, "n_samples": 50}'
+        sock.sendall(server_frame(Opcode.TEXT, start) + server_frame(Opcode.BINARY, imuf(0))
+                     + server_frame(Opcode.TEXT, b'{"type": "end"}'))
+        got["close"] = sock.recv(4096)
+        held.wait(WAIT_S)
+
+    listener, thread = _raw_server(stubborn)
+    with listener:
+        [res] = _drive(f"ws://127.0.0.1:{listener.getsockname()[1]}/v1/streams", [{"type": "start"}])
+        held.set()
+        thread.join(WAIT_S)
+    assert res.error is None and res.received == res.expected == 50, res.error
+    # it waited CLOSE_TIMEOUT_S for the TCP close, then left: not the run's timeout (WAIT_S)
+    assert 0.5 <= res.t_end - res.arrivals[-1] < WAIT_S / 2
+    reader = StreamReader()
+    reader.feed_data(got["close"])
+    parser = Frame.parse(reader.read_exact, mask=True)
+    with pytest.raises(StopIteration) as done:
+        next(parser)
+    assert done.value.value.opcode == Opcode.CLOSE and Close.parse(done.value.value.data).code == 1000
 
 
 def test_the_recorder_reads_start_frames_gaps_and_end() -> None:
