@@ -119,14 +119,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
         from service.workers import serve_workers
 
         return serve_workers(settings)
-    import gc
-
     import service.app  # noqa: F401 - import the app's modules now, so the freeze below covers them
+    from service.memory import settle_for_serving
     from service.ws.server import server_class, uvicorn_options
 
-    # Move everything alive at startup (modules, numpy, scipy) out of the collector's reach:
-    # full collections over it took 44-257 ms at 500 streams (bench/bench_streams.py).
-    gc.freeze()
+    settle_for_serving()  # the collector: startup's objects frozen, fewer young collections
     # protocol, timeouts, caps, WebSocket options and the shutdown grace all come from the settings
     # (one place); the server class ends WebSocket sessions first on SIGTERM
     config = uvicorn.Config("service.app:create_app", factory=True, host=settings.host, port=settings.port,

@@ -63,3 +63,28 @@ class IdleTrimmer:
             self._last = now
             self.runs += 1
             self.trim()
+
+
+# The young generation's threshold in a serving process (Python's default: 700). Each
+# stream frame allocates about one tracked container, and with the default a full collection
+# - over every stream's objects, 140-190 ms at 500 streams on one worker - came every ~7 s:
+# frames due during it arrive that late (enough for the p99 of 1,000 streams). Measured
+# (bench/bench_streams.py's scenario, one worker, 500 streams of 40 s, alternating):
+# 700 -> 908-927 collections (6 full), 0.87-0.94 s of collection, p99 12.6-25.4 ms;
+# 10,000 -> 53 (none full), 0.21 s, p99 15.4 ms; the older generations keep their default
+# cadence relative to it (a full collection every ~1M allocations, ~80 s at that load), so
+# cyclic garbage (~32 kB a finished stream session, measured: exceptions' tracebacks) is
+# still collected within minutes. docs/adr/0008, "Revised (2026-12-17, third)".
+SERVING_GC_THRESHOLD = 10_000
+
+
+def settle_for_serving() -> None:
+    """Before a serving process takes connections: everything alive at startup (modules,
+    numpy, scipy, the app) out of the collector's reach (``gc.freeze``: full collections over
+    it took 44-257 ms at 500 streams), and the young generation's threshold raised to
+    ``SERVING_GC_THRESHOLD``. ``imutwin serve`` and each of its workers call it; a library
+    user's process (and the test suite) keeps Python's defaults."""
+    gc.freeze()
+    _, older, oldest = gc.get_threshold()
+    gc.set_threshold(SERVING_GC_THRESHOLD, older, oldest)
+

@@ -70,14 +70,13 @@ ORPHAN_POLL_S = 0.5
 def build_worker_server(run_dir: Path) -> Any:
     """In a worker: the app and its ImutwinServer, built as one-process ``imutwin serve`` builds
     them (settings from the environment), sharing slots through ``run_dir``."""
-    import gc
-
     from service.app import create_app
+    from service.memory import settle_for_serving
     from service.ws.server import server_class, uvicorn_options
 
     settings = Settings()
     app = create_app(run_dir=run_dir)  # the factory reads the same environment (and warns of typos)
-    gc.freeze()  # as cmd_serve does: startup's objects out of the collector's reach
+    settle_for_serving()  # as cmd_serve does
     config = uvicorn.Config(app, host=settings.host, port=settings.port, **uvicorn_options(settings))
     return server_class(supervised=True)(config)
 

@@ -78,3 +78,18 @@ def test_the_gate_calls_on_idle_when_its_last_batch_ends(slots):
 
     anyio.run(main)
     assert idle == [0]
+
+
+def test_a_serving_process_freezes_startup_and_collects_the_young_less_often():
+    # in a fresh interpreter: the settings are process-wide (the test session keeps Python's)
+    probe = ("import gc, json; from service.memory import settle_for_serving; before = gc.get_threshold(); "
+             "settle_for_serving(); print(json.dumps([before, gc.get_threshold(), gc.get_freeze_count()]))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).resolve().parent.parent, check=True)
+    import json
+
+    from service.memory import SERVING_GC_THRESHOLD
+
+    before, after, frozen = json.loads(out.stdout)
+    assert before[0] == 700 and after == [SERVING_GC_THRESHOLD, *before[1:]]
+    assert frozen > 10_000  # what was alive (the interpreter's and the imported modules' objects) is frozen
