@@ -59,7 +59,7 @@ def cmd_batch(scenario: str, out: str) -> None:
 
 
 def cmd_frames(scenario: str, out_dir: str, per_frame: str) -> None:
-    from service.ws.frames import ColumnBuffer, encode_binary, encode_json, wire_columns
+    from service.ws.frames import FrameBuffer, wire_columns
 
     conv, block = core(scenario)
     n, k = block.n, int(per_frame)
@@ -68,19 +68,17 @@ def cmd_frames(scenario: str, out_dir: str, per_frame: str) -> None:
     manifest: dict[str, Any] = {}
     for fmt, float_type in (("binary", "float64"), ("binary", "float32"), ("json", "float64")):
         cols = wire_columns(conv.output, fmt, float_type)
-        buf = ColumnBuffer(cols)
+        buf = FrameBuffer(cols, fmt, k, n)  # the frames a stream of this run sends
         buf.append(block)
-        mask = (1 << len(cols)) - 1
         frames = []
-        for seq, first in enumerate(range(0, n, k)):
-            m = min(k, n - first)
-            parts = buf.take(m)
+        while buf.frames:
+            seq, first, m, payload = buf.take()
             last = first + m == n
             name = f"{fmt}-{float_type}-{seq}.{'bin' if fmt == 'binary' else 'json'}"
-            if fmt == "binary":
-                (root / name).write_bytes(encode_binary(seq, first, parts, m, last, mask))
+            if isinstance(payload, bytes):
+                (root / name).write_bytes(payload)
             else:
-                (root / name).write_text(encode_json(seq, first, parts, buf.names(), m, last))
+                (root / name).write_text(payload)
             frames.append({"file": name, "seq": seq, "first_sample": first, "n": m, "last": last})
         # what each column is on the wire: the core's values in the wire dtype, as Python floats
         expected = {c.name: c.source.get(block).astype(c.dtype).tolist() for c in cols}
