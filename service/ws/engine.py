@@ -136,8 +136,6 @@ class FrameSource:
         self.sim = sim
         self.n_samples = sim.n_samples
         self.buffer = FrameBuffer(columns, fmt, samples_per_frame, self.n_samples)
-        self.fmt = fmt
-        self.frame_samples = samples_per_frame
         self.n_frames = self.buffer.n_frames
         self.next_seq = 0
         self.blocks = 0

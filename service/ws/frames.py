@@ -168,10 +168,9 @@ class FrameBuffer:
         total = parts[0].shape[1]
         f, seq = self.f, self._seq
         first = seq * f
-        k = total // f
-        if first + total >= self.n_samples:  # the stream's end: its last frame too
-            k = self.n_frames - seq
-        full = min(k, total // f)
+        full = total // f  # frames complete in these rows
+        k = self.n_frames - seq if first + total >= self.n_samples else full  # at the end, the last too
+        full = min(full, k)
         if full:
             self._encode(seq, [m[:, :full * f] for m in parts], f, full, seq + full == self.n_frames)
         if k > full:  # the short last frame
