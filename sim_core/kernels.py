@@ -8,7 +8,9 @@ relative in float64):
   ``motion.euler_rates_to_body_rates`` and the gravity-only branch of ``ideal.ideal_signals``
   (row 2 of ``r_nb`` times g, from the pitch and roll); :func:`euler_profile_kinematics`
   evaluates the profiles first (:func:`_profile_series`: a sinusoid's phase rotated from
-  sample to sample, one sincos per 16 samples);
+  sample to sample, one sincos per 16 samples; a hold, slope or ramp a segment's run of
+  samples at a time), and an angle held from one sample to the next reuses its cos/sin
+  (:func:`_trig_of`; same input, same bits);
 * :func:`slow_sums`: the slow terms' recursion of ``noise.NoiseGenerator.block`` (part of
   :func:`errors_and_noise`, and on its own for the chip chain's node path, ADR 0013);
 * :func:`errors_and_noise`: ``errors.apply_gyro_errors`` / ``apply_accel_errors`` plus
@@ -18,7 +20,8 @@ relative in float64):
 * :func:`quat_to_euler`: ``rotation.quat_to_euler``;
 * :func:`sos_filter_keep`: ``chip.dlpf.filter_step`` (scipy ``sosfilt``'s transposed direct
   form II, per stage, complement stages as ``u - G u``), writing only the samples it is
-  asked to keep (the decimated ones).
+  asked to keep (the decimated ones); the three axes interleaved, each with its own
+  operations.
 
 Every kernel is ``nogil=True`` (generation threads run beside the event loop and each other)
 and ``cache=True``: compiled once per machine into numba's cache (``__pycache__`` beside this
@@ -97,13 +100,35 @@ def for_samples(n_internal: int) -> None:
         compile_all()
 
 
+TRIG_CACHE = 15
+"""Length of the angle cache of :func:`_trig_of` a kinematics kernel keeps: (angle, cos, sin)
+for pitch, roll and the three half angles of the attitude."""
+
+
 @kernel
-def _quat_of_euler(fh: float, ft: float, fp: float, q: np.ndarray, i: int) -> None:
-    """``q[i]`` = rotation.euler_to_quat of (heading, pitch, roll): qz(phi) qx(theta) qy(psi)."""
-    hz, hx, hy = 0.5 * fh, 0.5 * ft, 0.5 * fp
-    cz, sz = math.cos(hz), math.sin(hz)
-    cx, sx = math.cos(hx), math.sin(hx)
-    cy, sy = math.cos(hy), math.sin(hy)
+def _trig_of(a: float, c: np.ndarray, k: int) -> None:
+    """``c[k:k + 3]`` = (a, cos a, sin a), computed only when ``c[k]`` is not ``a`` already:
+    an angle held from one sample to the next (a hold segment, a level turntable's pitch and
+    roll) costs no libm call. The same input gives the same bits, so the result does not
+    depend on the cache; signed zeros are told apart (sin(-0.0) is -0.0) and a NaN is never
+    cached. ``c`` starts as NaN."""
+    if c[k] == a and math.copysign(1.0, c[k]) == math.copysign(1.0, a):
+        return
+    c[k] = a
+    c[k + 1] = math.cos(a)
+    c[k + 2] = math.sin(a)
+
+
+@kernel
+def _quat_of_euler(fh: float, ft: float, fp: float, q: np.ndarray, i: int, c: np.ndarray) -> None:
+    """``q[i]`` = rotation.euler_to_quat of (heading, pitch, roll): qz(phi) qx(theta) qy(psi);
+    ``c`` the :func:`_trig_of` cache (TRIG_CACHE,)."""
+    _trig_of(0.5 * fh, c, 6)
+    _trig_of(0.5 * ft, c, 9)
+    _trig_of(0.5 * fp, c, 12)
+    cz, sz = c[7], c[8]
+    cx, sx = c[10], c[11]
+    cy, sy = c[13], c[14]
     czcx, szsx, czsx, szcx = cz * cx, sz * sx, cz * sx, sz * cx
     q[i, 0] = czcx * cy - szsx * sy
     q[i, 1] = czsx * cy - szcx * sy
@@ -113,13 +138,16 @@ def _quat_of_euler(fh: float, ft: float, fp: float, q: np.ndarray, i: int) -> No
 
 @kernel
 def _rates_and_gravity(ft: float, fp: float, dh: float, dt: float, dp: float, g: float, w: np.ndarray,
-                       f_b: np.ndarray, i: int) -> None:
+                       f_b: np.ndarray, i: int, c: np.ndarray) -> None:
     """``w[i]``: motion.euler_rates_to_body_rates (Kholopov's kinematic equations) of pitch
     ``ft``, roll ``fp`` and the rates ``dh, dt, dp``; ``f_b[i]``: the specific force of gravity
     alone, ``g`` times row 2 of ``r_nb`` ([-cos(theta) sin(psi), sin(theta), cos(theta) cos(psi)],
-    rotation.euler_to_matrix). Heading does not enter either: the attitude is optional."""
-    ct, st = math.cos(ft), math.sin(ft)
-    cp, sp = math.cos(fp), math.sin(fp)
+    rotation.euler_to_matrix). Heading does not enter either: the attitude is optional.
+    ``c`` the :func:`_trig_of` cache (TRIG_CACHE,)."""
+    _trig_of(ft, c, 0)
+    _trig_of(fp, c, 3)
+    ct, st = c[1], c[2]
+    cp, sp = c[4], c[5]
     w[i, 0] = dt * cp - dh * ct * sp
     w[i, 1] = dp + dh * st
     w[i, 2] = dt * sp + dh * ct * cp
@@ -135,10 +163,11 @@ def euler_kinematics(e: np.ndarray, d1: np.ndarray, g: float, q: np.ndarray, w: 
     ``omega_b`` (N, 3) and the specific force of gravity alone ``f_b`` (N, 3) (``g``: its
     magnitude, m/s^2)."""
     want_q = q.shape[0] > 0
+    c = np.full(TRIG_CACHE, np.nan)
     for i in range(e.shape[0]):
-        _rates_and_gravity(e[i, 1], e[i, 2], d1[i, 0], d1[i, 1], d1[i, 2], g, w, f_b, i)
+        _rates_and_gravity(e[i, 1], e[i, 2], d1[i, 0], d1[i, 1], d1[i, 2], g, w, f_b, i, c)
         if want_q:
-            _quat_of_euler(e[i, 0], e[i, 1], e[i, 2], q, i)
+            _quat_of_euler(e[i, 0], e[i, 1], e[i, 2], q, i, c)
 
 
 @kernel
@@ -207,11 +236,15 @@ def _profile_series(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float,
         seg = -1
         if nseg > 0 and ti < end_t:
             seg = _segment_index(tb, nseg, ti)
-        if seg < 0 or kind[seg] != 3:
+        if seg < 0:
             val[i], der[i] = _profile_at(tb, kind, nseg, initial, end_t, end_v, ti)
             i += 1
             continue
-        seg_end = tb[0, seg + 1] if seg + 1 < nseg else end_t
+        seg_end = min(tb[0, seg + 1], end_t) if seg + 1 < nseg else end_t
+        k = kind[seg]
+        if k != 3:  # the run of samples in this segment, with _profile_at's arithmetic
+            i = _linear_run(tb, seg, k, t, i, seg_end, val, der)
+            continue
         j = i + 1
         stop = min(i + SINE_RESYNC, n)
         while j < stop and t[j] < seg_end:
@@ -232,6 +265,32 @@ def _profile_series(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float,
 
 
 @kernel
+def _linear_run(tb: np.ndarray, seg: int, k: int, t: np.ndarray, i: int, seg_end: float, val: np.ndarray,
+                der: np.ndarray) -> int:
+    """:func:`_profile_at` of a hold (``k`` 0), constant-slope (1) or ramp (2) segment ``seg``
+    at ``t[i]`` and the samples after it before ``seg_end`` (the next segment's start or the
+    profile's end), the same operations and so the same bits, without a segment search per
+    sample; the index after the run."""
+    n = t.shape[0]
+    start, v0, slope, move = tb[0, seg], tb[1, seg], tb[2, seg], tb[3, seg]
+    j = i + 1
+    while j < n and t[j] < seg_end:
+        j += 1
+    for m in range(i, j):
+        if k == 0:
+            val[m], der[m] = v0, 0.0
+        elif k == 1:
+            val[m], der[m] = v0 + slope * (t[m] - start), slope
+        else:
+            tau = t[m] - start
+            if tau < move:
+                val[m], der[m] = v0 + slope * tau, slope
+            else:
+                val[m], der[m] = v0 + slope * move, 0.0
+    return j
+
+
+@kernel
 def euler_profile_kinematics(t: np.ndarray, tb: np.ndarray, kind: np.ndarray, nseg: np.ndarray,
                              scal: np.ndarray, g: float, q: np.ndarray, w: np.ndarray,
                              f_b: np.ndarray) -> None:
@@ -249,10 +308,11 @@ def euler_profile_kinematics(t: np.ndarray, tb: np.ndarray, kind: np.ndarray, ns
     d = np.empty((3, n))
     for a in range(3):
         _profile_series(tb[a], kind[a], nseg[a], scal[a, 0], scal[a, 1], scal[a, 2], t, h, e[a], d[a])
+    c = np.full(TRIG_CACHE, np.nan)
     for i in range(n):
-        _rates_and_gravity(e[1, i], e[2, i], d[0, i], d[1, i], d[2, i], g, w, f_b, i)
+        _rates_and_gravity(e[1, i], e[2, i], d[0, i], d[1, i], d[2, i], g, w, f_b, i, c)
         if want_q:
-            _quat_of_euler(e[0, i], e[1, i], e[2, i], q, i)
+            _quat_of_euler(e[0, i], e[1, i], e[2, i], q, i, c)
 
 
 @kernel
@@ -365,24 +425,37 @@ def sos_filter_keep(x: np.ndarray, zi: np.ndarray, sos: np.ndarray, stage_end: n
     n = x.shape[0]
     n_stages = stage_end.shape[0]
     nk = keep.shape[0]
-    for j in range(3):
-        k = 0
-        for i in range(n):
-            u = x[i, j]
-            r0 = 0
-            for st in range(n_stages):
-                r1 = stage_end[st]
-                xc = u
-                for r in range(r0, r1):  # scipy sosfilt, transposed direct form II
-                    xn = sos[r, 0] * xc + zi[r, 0, j]
-                    zi[r, 0, j] = sos[r, 1] * xc - sos[r, 4] * xn + zi[r, 1, j]
-                    zi[r, 1, j] = sos[r, 2] * xc - sos[r, 5] * xn
-                    xc = xn
-                u = u - xc if complement[st] else xc
-                r0 = r1
-            while k < nk and keep[k] == i:
-                out[k, j] = u
-                k += 1
+    k = 0
+    # the three axes side by side, in locals: each is its own chain of dependent
+    # multiply-adds, so interleaved they overlap in the pipeline (the same operations per
+    # axis as one axis at a time: the same bits)
+    for i in range(n):
+        u0, u1, u2 = x[i, 0], x[i, 1], x[i, 2]
+        r0 = 0
+        for st in range(n_stages):
+            r1 = stage_end[st]
+            c0, c1, c2 = u0, u1, u2
+            for r in range(r0, r1):  # scipy sosfilt, transposed direct form II
+                b0, b1, b2, a1, a2 = sos[r, 0], sos[r, 1], sos[r, 2], sos[r, 4], sos[r, 5]
+                z = zi[r]
+                n0 = b0 * c0 + z[0, 0]
+                n1 = b0 * c1 + z[0, 1]
+                n2 = b0 * c2 + z[0, 2]
+                z[0, 0] = b1 * c0 - a1 * n0 + z[1, 0]
+                z[0, 1] = b1 * c1 - a1 * n1 + z[1, 1]
+                z[0, 2] = b1 * c2 - a1 * n2 + z[1, 2]
+                z[1, 0] = b2 * c0 - a2 * n0
+                z[1, 1] = b2 * c1 - a2 * n1
+                z[1, 2] = b2 * c2 - a2 * n2
+                c0, c1, c2 = n0, n1, n2
+            if complement[st]:
+                u0, u1, u2 = u0 - c0, u1 - c1, u2 - c2
+            else:
+                u0, u1, u2 = c0, c1, c2
+            r0 = r1
+        while k < nk and keep[k] == i:
+            out[k, 0], out[k, 1], out[k, 2] = u0, u1, u2
+            k += 1
 
 
 def warm() -> None:

@@ -122,6 +122,66 @@ def test_profile_series_equals_the_profile_at_every_sample(t0_s, fs_hz):
     assert np.count_nonzero(kind == 3) == 1 and np.ptp(ref_d) > 1.0  # the sinusoid was crossed
 
 
+def test_profile_series_gives_profile_at_bits_outside_sinusoids():
+    # holds, slopes and ramps are evaluated a segment's run of samples at a time with
+    # _profile_at's own operations: the same bits at every sample, the boundaries, a segment
+    # of one or two samples and the hold after the end included
+    prof = Profile(initial=0.3, segments=(Hold(duration_s=0.4), ConstantSlope(slope=0.5, duration_s=0.7),
+                                          ConstantSlope(slope=-2.0, duration_s=0.0013),
+                                          RampTo(target=-1.0, slope_limit=2.0, duration_s=1.5),
+                                          Hold(duration_s=0.25), ConstantSlope(slope=0.1, duration_s=0.3)))
+    for t0_s, fs_hz in ((0.0, 1000.0), (0.37, 8000.0), (-0.5, 400.0)):
+        n = int(4.0 * fs_hz)  # past the end (3.15 s)
+        t = t0_s + np.arange(n) / fs_hz
+        rows, kind, (initial, end_t, end_v) = prof.segment_table()
+        assert not np.any(kind == 3)
+        val, der = np.empty(n), np.empty(n)
+        kernels._profile_series(rows, kind, rows.shape[1], initial, end_t, end_v, t,
+                                (t[-1] - t[0]) / (n - 1), val, der)
+        ref = np.array([kernels._profile_at(rows, kind, rows.shape[1], initial, end_t, end_v, x) for x in t])
+        assert np.array_equal(val, ref[:, 0]) and np.array_equal(der, ref[:, 1])
+        assert len(set(der.tolist())) >= 4  # holds, both slopes and the ramp's were crossed
+
+
+def test_held_angles_reuse_their_trigonometry_bit_for_bit():
+    # euler_kinematics caches cos/sin of an angle held from one sample to the next: every row
+    # must be what the row alone gives (no cache), through signed zeros (sin(-0.0) = -0.0),
+    # NaN (never equal to itself) and an angle that comes back after another
+    e = np.array([[0.1, 0.2, -0.0], [0.1, 0.2, 0.0], [0.1, 0.2, 0.0], [0.2, -0.0, 0.0],
+                  [0.2, 0.0, 0.3], [0.3, math.nan, 0.3], [0.3, math.nan, 0.3], [0.4, 0.2, 0.3],
+                  [0.4, 0.2, -0.3], [0.4, 0.2, -0.3]])
+    d1 = np.tile([0.5, -0.25, 0.125], (e.shape[0], 1))
+    n = e.shape[0]
+    q, w, f = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+    kernels.euler_kinematics(e, d1, 9.8, q, w, f)
+    for i in range(n):
+        qi, wi, fi = np.empty((1, 4)), np.empty((1, 3)), np.empty((1, 3))
+        kernels.euler_kinematics(e[i:i + 1], d1[i:i + 1], 9.8, qi, wi, fi)
+        for got, want in ((q[i], qi[0]), (w[i], wi[0]), (f[i], fi[0])):
+            assert got.tobytes() == want.tobytes(), i  # bits: -0.0 and NaN included
+    assert math.copysign(1.0, f[0, 0]) != math.copysign(1.0, f[1, 0])  # the signed zero mattered
+
+
+def test_dlpf_filters_the_three_axes_independently():
+    # sos_filter_keep runs the axes interleaved: each axis must come out as it does alone
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(3000, 3))
+    sos = np.array([[0.2, 0.3, 0.1, 1.0, -0.5, 0.1], [1.0, -0.4, 0.2, 1.0, 0.3, 0.05],
+                    [0.5, 0.5, 0.0, 1.0, -0.2, 0.0]])
+    stage_end, complement = np.array([2, 3], dtype=np.int64), np.array([True, False])
+    keep = np.arange(0, 3000, 7, dtype=np.int64)
+    zi0 = rng.normal(size=(3, 2, 3))
+    zi, y = zi0.copy(), np.empty((keep.shape[0], 3))
+    kernels.sos_filter_keep(x, zi, sos, stage_end, complement, keep, y)
+    for j in range(3):
+        xa, za = np.zeros_like(x), np.zeros_like(zi0)
+        xa[:, 0], za[:, :, 0] = x[:, j], zi0[:, :, j]
+        ya = np.empty_like(y)
+        kernels.sos_filter_keep(xa, za, sos, stage_end, complement, keep, ya)
+        assert np.array_equal(y[:, j], ya[:, 0]) and np.array_equal(zi[:, :, j], za[:, :, 0])
+    assert np.std(y[:, 0]) > 0.1  # the filter passed something
+
+
 def test_compiled_path_with_mounting_lever_arm_and_earth_rate():
     cfg = _cfg(mounting=Mounting(sensor_euler_rad=(0.1, 0.2, -0.3), lever_arm_b_m=(0.1, 0.0, 0.05)),
                environment=Environment(earth_rotation=True, latitude_rad=0.8))
