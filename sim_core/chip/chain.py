@@ -284,6 +284,16 @@ def filter_then_keep(
     return outs[0][k], outs[1][k], (new_state[0], new_state[1])
 
 
+@lru_cache(maxsize=32)
+def kept_samples(n_gyro: int, decimation: int,
+                 accel_ratio: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The internal gyro and accel samples a block of ``n_gyro`` gyro samples keeps: every
+    ``decimation``-th gyro sample and the accel sample at that instant (``Mpu6050Chain.decimate``).
+    Shared by every block of that length: only read (writable, the type the kernels compiled for)."""
+    k = np.arange(n_gyro // decimation, dtype=np.int64) * decimation
+    return k, k // accel_ratio
+
+
 def adc(
     spec: ChipSpec,
     gyro_rad_s: Array,
@@ -424,21 +434,24 @@ class Mpu6050Chain:
         (sim_core.kernels.sos_filter_keep): only the output samples are written."""
         from sim_core import kernels
 
-        gf, af = self.gyro_filter, self.accel_filter
         if state is None:
-            state = (dlpf.filter_steady_state(gf, gyro_rad_s[0]),
-                     dlpf.filter_steady_state(af, accel_m_s2[0]))
-        d, r = self.decimation, self.accel_ratio
-        k = np.arange(gyro_rad_s.shape[0] // d, dtype=np.int64) * d
+            state = (dlpf.filter_steady_state(self.gyro_filter, gyro_rad_s[0]),
+                     dlpf.filter_steady_state(self.accel_filter, accel_m_s2[0]))
+        k_gyro, k_accel = kept_samples(gyro_rad_s.shape[0], self.decimation, self.accel_ratio)
         outs, new_state = [], []
-        for filt, zi, x, keep in ((gf, state[0], gyro_rad_s, k), (af, state[1], accel_m_s2, k // r)):
-            sos, stage_end, complement = dlpf.realisation(filt)
+        for (sos, stage_end, complement), zi, x, keep in zip(
+                self._realisations, state, (gyro_rad_s, accel_m_s2), (k_gyro, k_accel), strict=True):
             z = np.array(zi, dtype=np.float64)  # a copy: the kernel updates it in place
             y = np.empty((keep.shape[0], 3))
             kernels.sos_filter_keep(np.ascontiguousarray(x), z, sos, stage_end, complement, keep, y)
             outs.append(y)
             new_state.append(z)
         return outs[0], outs[1], (new_state[0], new_state[1])
+
+    @cached_property
+    def _realisations(self) -> tuple[tuple[Array, NDArray[np.int64], NDArray[np.bool_]], ...]:
+        """(gyro, accel) :func:`dlpf.realisation`: the same every block."""
+        return dlpf.realisation(self.gyro_filter), dlpf.realisation(self.accel_filter)
 
     def decimate(self, gyro: Array, accel: Array) -> tuple[Array, Array]:
         """Output samples: every D-th gyro sample and the latest accel sample at that instant."""
@@ -505,7 +518,7 @@ class Mpu6050Chain:
             g, a = self.decimate(g, a)
         g, a, new_state = self._add_white(state, filt_state, g, a, white, gyro_rad_s.shape[0], compiled)
         return adc(self.spec, g, a, gyro_add_rad_s, accel_add_m_s2, temp_degc,
-                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2), new_state
+                   self.gyro_lsb_per_rad_s, self.accel_lsb_per_m_s2, compiled=compiled), new_state
 
     def _add_white(self, state: Any, filt_state: Any, g: Array, a: Array, white: SamplerWhite | None,
                    n_gyro: int, compiled: bool) -> tuple[Array, Array, Any]:
