@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 
 from service.metrics import Metrics
 from service.settings import Settings
@@ -173,3 +174,74 @@ def test_a_pause_hands_the_stream_back_and_nothing_is_sent_while_paused():
     # none while paused (a frame may leave in the instant between the pause's call and its
     # reply: the pause message is sent after the flag is set, so allow the reply's own send)
     assert not [t for t in times if paused_at + 0.001 < t < resumed_at - 0.001]
+
+
+# ------------------------------------------------------------- where the pump's rounds run
+
+def test_a_round_on_the_event_loop_lets_other_work_run_between_its_jobs(monkeypatch):
+    """A pump round on the event loop (engine.INLINE_BLOCK_MAX_S: cheap blocks) runs its jobs
+    one after the other and gives the loop back between them (after INLINE_SLICE_S of work,
+    here 0: after every job), so the dispatcher's sends are not held for a whole round."""
+    from service.ws import engine as eng
+
+    monkeypatch.setattr(eng, "INLINE_SLICE_S", 0.0)
+
+    async def main() -> tuple[list[int], list[int], int]:
+        settings, metrics = Settings(), Metrics()
+        engine = StreamEngine(metrics)
+        streams = []
+        for i in range(3):
+            scenario, options = parse_start(_doc(i, 30.0))
+            plan, source, first = await engine.admit(
+                lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
+            sock = Socket()
+            streams.append(Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(),
+                                  sock.send_nowait))
+            source.generate()  # a block of the steady state (the first one loads the kernels)
+        assert engine._on_loop([(s, eng.PREFETCH, 0) for s in streams])
+        seen: list[int] = []
+        done = False
+
+        async def probe() -> None:  # what the loop sees of the round while it runs
+            while not done:
+                seen.append(sum(s.source.blocks for s in streams))
+                await asyncio.sleep(0)
+
+        task = asyncio.get_running_loop().create_task(probe())
+        await asyncio.sleep(0)
+        before = sum(s.source.blocks for s in streams)
+        results = await engine._work_on_loop([], [(s, eng.PREFETCH, 0) for s in streams])
+        done = True
+        await task
+        return seen, [before, sum(s.source.blocks for s in streams)], len(results)
+
+    seen, (before, after), n = asyncio.run(main())
+    assert n == 3 and after == before + 3  # a block for each stream
+    assert set(range(before + 1, after)) <= set(seen)  # the loop ran after each of the first two
+
+
+def test_a_round_with_a_dear_block_goes_to_the_generation_thread(monkeypatch):
+    """A stream whose last block took more than INLINE_BLOCK_MAX_S of CPU has its rounds made
+    in the generation thread (on the loop, its sends would wait for the whole block); the
+    stream is the same either way: every frame, in order."""
+    from service.ws import engine as eng
+
+    async def main(limit: float) -> tuple[StreamEngine, Socket]:
+        monkeypatch.setattr(eng, "INLINE_BLOCK_MAX_S", limit)
+        settings, metrics = Settings(), Metrics()
+        engine = StreamEngine(metrics)
+        scenario, options = parse_start(_doc(7, 5.0))  # 3 blocks, 100 frames: rounds to make
+        plan, source, first = await engine.admit(
+            lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
+        sock = Socket()
+        stream = Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(), sock.send_nowait)
+        engine.start(stream, first)
+        assert await stream.run() == "complete"
+        engine.remove(stream)
+        return engine, sock
+
+    dear, dear_sock = asyncio.run(main(-1.0))  # every block dearer than the limit
+    assert dear.rounds_in_thread > 0 and dear.rounds_on_loop == 0
+    cheap, cheap_sock = asyncio.run(main(math.inf))
+    assert cheap.rounds_on_loop > 0 and cheap.rounds_in_thread == 0
+    assert dear_sock.got == cheap_sock.got == list(range(100))

@@ -180,6 +180,24 @@ def srv(shared: SharedServer) -> Iterator[LiveServer]:
     yield from shared.per_test()
 
 
+@pytest.fixture(params=["loop", "thread"])
+def pump_on(request: pytest.FixtureRequest, srv: LiveServer, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """The test runs twice: with the pump's rounds where cheap blocks put them, on the event
+    loop, and with every round in the generation thread (engine.INLINE_BLOCK_MAX_S below any
+    block); the server's engine counts where its rounds ran."""
+    from service.ws import engine as eng
+
+    if request.param == "thread":
+        monkeypatch.setattr(eng, "INLINE_BLOCK_MAX_S", -1.0)
+    e = srv.app.state.stream_engine
+    loop0, thread0 = e.rounds_on_loop, e.rounds_in_thread
+    yield request.param
+    if request.param == "thread":
+        assert e.rounds_in_thread > thread0 and e.rounds_on_loop == loop0
+    else:
+        assert e.rounds_on_loop > loop0
+
+
 def open_ws(srv: LiveServer, path: str = "/v1/streams", **kw: Any) -> ClientConnection:
     kw.setdefault("compression", None)
     kw.setdefault("max_size", 2**22)
@@ -283,7 +301,7 @@ def _same_bits(got: np.ndarray, want: np.ndarray) -> bool:
 
 
 @pytest.mark.parametrize("fmt", ["json", "binary"])
-def test_stream_equals_batch_bit_for_bit(srv, batch_expected, fmt):
+def test_stream_equals_batch_bit_for_bit(srv, batch_expected, fmt, pump_on):
     with open_ws(srv) as ws:
         st = start(ws, BATCH_SCENARIO, format=fmt, samples_per_frame=777, pace="max")
         r = read_stream(ws, st)
@@ -461,7 +479,7 @@ def test_slow_reader_with_policy_close_is_closed_with_a_reason(srv):
     assert srv.wait_gauge("imutwin_active_streams", 0) == 0
 
 
-def test_slow_reader_with_policy_skip_gets_gaps_and_every_sample_accounted(srv):
+def test_slow_reader_with_policy_skip_gets_gaps_and_every_sample_accounted(srv, pump_on):
     with _slow_client(srv) as ws:
         st = start(ws, FAST_8K, **FAST_OPTIONS, policy="skip")
         time.sleep(1.5)

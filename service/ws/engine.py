@@ -5,15 +5,19 @@ blocks from its :class:`~sim_core.simulation.Simulation` (``read_block``: the bl
 batch is made of, so a stream's samples are the batch's, bit for bit), keeps only the
 columns it sends and encodes every frame a block completes at once
 (:class:`~service.ws.frames.FrameBuffer`).
-Running streams are served by **one** generation thread per app (an ``anyio`` capacity
-limiter of 1), driven by the :class:`StreamEngine`'s pump. Each round (at most every
+Running streams are served by the :class:`StreamEngine`'s pump. Each round (at most every
 ``PUMP_INTERVAL_S``, at once when a queue ran dry) the pump takes the streams that asked
-since the last round (every stream, every ``SCAN_INTERVAL_S``) and, in one thread call, tops
-up every half-empty queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order
-of need (the next block of the stream about to run out first). One generation thread keeps
-the event loop's share of the GIL predictable (it yields every ``GIL_YIELD_S`` of work, and
-sets the switch interval to ``SWITCH_INTERVAL_S`` while it runs: see there); the compiled
-kernels do the arithmetic a block at a time.
+since the last round (every stream, every ``SCAN_INTERVAL_S``), tops up every half-empty
+queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order of need (the next
+block of the stream about to run out first). Where a round runs depends on what its blocks
+cost: when every stream's last block took at most ``INLINE_BLOCK_MAX_S`` of CPU (the common
+case: ~0.3 ms for 2,048 samples of a 1 kHz chip), on the event loop itself, between sends,
+giving the loop back every ``INLINE_SLICE_S`` of work - no GIL hand-over and no thread
+switch, which measured dearer than the work they carried; otherwise in **one** generation
+thread per app (an ``anyio`` capacity limiter of 1), which keeps the event loop's share of the
+GIL predictable (it yields every ``GIL_YIELD_S`` of work, and sets the switch interval to
+``SWITCH_INTERVAL_S`` while it runs: see there) while a long block's compiled kernels run
+beside the loop. Either way the compiled kernels do the arithmetic a block at a time.
 
 A new stream is **admitted** beside the pump, in up to ``ADMISSION_THREADS`` threads of its
 own: scenario conversion, the first block and the first queue of frames (:func:`admit_stream`)
@@ -65,7 +69,7 @@ import sys
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable, Coroutine, Sequence
+from collections.abc import Callable, Coroutine, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,6 +95,15 @@ MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
 GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
+# A round whose streams' last blocks each took at most this much CPU runs on the event loop,
+# between its sends (StreamEngine._work_on_loop); a dearer one in the generation thread. On
+# the loop a round pays no GIL hand-over and no thread switch: measured (in process, 300
+# streams of the bench's 1 kHz chip scenario, ~0.25 ms blocks) 55-61 against 67-69 us of
+# CPU a frame, and the stream bench's p99 at 1,000 streams over 2 workers 9-16 against 19-43 ms
+# (docs/adr/0008, "Revised (2026-12-17, fourth)"). A block is never cut, so the loop's sends
+# wait for one block at most: this bounds that wait.
+INLINE_BLOCK_MAX_S = 0.002
+INLINE_SLICE_S = 0.0005  # a round on the loop lets the due frames go out after this much work
 # The interpreter's GIL switch interval while a pump runs (Python's default: 5 ms). Every
 # socket send releases the GIL; if the generation thread takes it, the event loop waits
 # until that thread releases it (a compiled kernel, a yield) or the interval forces it to:
@@ -140,6 +153,7 @@ class FrameSource:
         self.next_seq = 0
         self.blocks = 0
         self.block_seconds = 0.0  # wall time of the last generated block (for the engine's lead)
+        self.block_cpu_s = 0.0  # its CPU time (where the pump makes the next: INLINE_BLOCK_MAX_S)
         self._on_samples = on_samples
 
     @property
@@ -155,7 +169,7 @@ class FrameSource:
 
     def generate(self) -> bool:
         """Append the next generation block (its frames encoded); False when the simulation is over."""
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         block = self.sim.read_block()
         if block is None:
             return False
@@ -163,6 +177,7 @@ class FrameSource:
         self.blocks += 1
         self._on_samples(block.n)
         self.block_seconds = time.perf_counter() - t
+        self.block_cpu_s = time.thread_time() - c
         return True
 
     def prime(self, max_frames: int) -> list[Frame]:
@@ -749,6 +764,8 @@ class StreamEngine:
         self._admitted = 0  # admissions since the heap was last trimmed
         self._last_admission = 0.0  # loop time
         self.trims = 0
+        self.rounds_on_loop = 0  # pump rounds run on the event loop / in the generation thread
+        self.rounds_in_thread = 0
 
     @property
     def active(self) -> int:
@@ -848,52 +865,74 @@ class StreamEngine:
         blocks.sort(key=lambda j: j[0].data_left_s())
         return topups, blocks
 
+    def _jobs(self, topups: list[Job], blocks: list[Job], topup_budget_s: float) -> Iterator[Result]:
+        """One pump round's work, job by job: every top-up (a stream far behind skips through
+        blocks for ``topup_budget_s`` at most, the rest in later rounds), then next blocks
+        ahead of need, in order of need, for about WORK_BUDGET_S (the rest postponed: kind
+        -1). Driven in the generation thread (:meth:`_work`) or on the event loop
+        (:meth:`_work_on_loop`)."""
+        for s, kind, want in topups:
+            if s.closed:  # the client left while the round was planned
+                continue
+            try:
+                deadline = time.perf_counter() + topup_budget_s
+                yield s, kind, s.source.produce(want, s.skip_until, deadline), None
+            except Exception as exc:  # a bug or a core failure: that stream closes with 1011
+                log.exception("stream %s: generation failed", s.plan.stream_id)
+                yield s, kind, [], exc
+        end = time.perf_counter() + WORK_BUDGET_S
+        for i, (s, kind, _) in enumerate(blocks):
+            if i and time.perf_counter() > end:
+                for later, _, _ in blocks[i:]:  # not this round: the next
+                    yield later, -1, [], None
+                return
+            if s.closed:
+                continue
+            try:
+                s.source.generate()
+                self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
+                                 else s.source.block_seconds)
+                result: Result = (s, kind, [], None)
+            except ValueError as exc:  # the core refused a later block (non-finite samples)
+                problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
+                result = (s, kind, [], CloseRequest.from_problem(problem))
+            except Exception as exc:
+                log.exception("stream %s: generation failed", s.plan.stream_id)
+                result = (s, kind, [], exc)
+            yield result
+
     def _work(self, topups: list[Job], blocks: list[Job]) -> list[Result]:
-        """One pump round, in the generation thread: every top-up, then next blocks ahead of
-        need, in order of need, for about WORK_BUDGET_S."""
+        """A round in the generation thread."""
         out: list[Result] = []
         # the GIL goes back to the event loop after every GIL_YIELD_S of work (no convoy), not
         # after every stream: each hand-over can cost the pump up to the loop's switch interval
         # (5 ms), and 500 streams' top-ups a second would spend seconds a second waiting
         yielded = time.perf_counter()
-
-        def yield_gil() -> None:
-            nonlocal yielded
-            now = time.perf_counter()
-            if now - yielded >= GIL_YIELD_S:
+        for result in self._jobs(topups, blocks, WORK_BUDGET_S):
+            out.append(result)
+            if time.perf_counter() - yielded >= GIL_YIELD_S:
                 time.sleep(0)
                 yielded = time.perf_counter()
-
-        for s, kind, want in topups:
-            if s.closed:  # the client left while the round was planned
-                continue
-            try:
-                deadline = time.perf_counter() + WORK_BUDGET_S
-                out.append((s, kind, s.source.produce(want, s.skip_until, deadline), None))
-            except Exception as exc:  # a bug or a core failure: that stream closes with 1011
-                log.exception("stream %s: generation failed", s.plan.stream_id)
-                out.append((s, kind, [], exc))
-            yield_gil()
-        end = time.perf_counter() + WORK_BUDGET_S
-        for i, (s, kind, _) in enumerate(blocks):
-            if i and time.perf_counter() > end:
-                out += [(s, -1, [], None) for s, _, _ in blocks[i:]]  # not this round: the next
-                break
-            if s.closed:
-                continue
-            yield_gil()
-            try:
-                s.source.generate()
-                self._block_s = (0.8 * self._block_s + 0.2 * s.source.block_seconds if self._block_s
-                                 else s.source.block_seconds)
-                out.append((s, kind, [], None))
-            except ValueError as exc:  # the core refused a later block (non-finite samples)
-                problem = nest_problem(scenario_problem(block_error(exc)), "/scenario")
-                out.append((s, kind, [], CloseRequest.from_problem(problem)))
-            except Exception as exc:
-                log.exception("stream %s: generation failed", s.plan.stream_id)
-                out.append((s, kind, [], exc))
         return out
+
+    async def _work_on_loop(self, topups: list[Job], blocks: list[Job]) -> list[Result]:
+        """A round on the event loop: the due frames go out (the dispatcher's timer, the
+        streams' coroutines) after every INLINE_SLICE_S of work, between jobs."""
+        out: list[Result] = []
+        self.rounds_on_loop += 1
+        sliced = time.perf_counter()
+        for result in self._jobs(topups, blocks, INLINE_SLICE_S):
+            out.append(result)
+            if time.perf_counter() - sliced >= INLINE_SLICE_S:
+                await asyncio.sleep(0)
+                sliced = time.perf_counter()
+        return out
+
+    @staticmethod
+    def _on_loop(jobs: list[Job]) -> bool:
+        """Whether a round's jobs are cheap enough for the event loop: every stream's last
+        block took at most INLINE_BLOCK_MAX_S of CPU (a top-up may have to make one)."""
+        return all(s.source.block_cpu_s <= INLINE_BLOCK_MAX_S for s, _, _ in jobs)
 
     async def _run_pump(self) -> None:
         """Rounds at most every PUMP_INTERVAL_S (sooner when a queue ran dry), over the
@@ -920,7 +959,11 @@ class StreamEngine:
                 for s, _, _ in jobs:
                     s.in_flight = True
                 try:
-                    results = await anyio.to_thread.run_sync(self._work, topups, blocks, limiter=limiter)
+                    if self._on_loop(jobs):
+                        results = await self._work_on_loop(topups, blocks)
+                    else:
+                        self.rounds_in_thread += 1
+                        results = await anyio.to_thread.run_sync(self._work, topups, blocks, limiter=limiter)
                 finally:
                     for s, _, _ in jobs:
                         s.in_flight = False
