@@ -93,6 +93,12 @@ OPEN_TIMEOUT_S = 60.0  # the TCP connect, then the handshake, each: a crowd conn
 RAMP_BATCH, RAMP_S = 50, 0.05  # a client process opens 50 connections per 50 ms: no SYN burst
 RECV_BYTES = 262_144  # one recv_into: a few dozen 2.8 kB frames at most under load
 TICK_S = 0.1  # the client loop's longest sleep: how often it looks at its deadlines
+# One epoll client process holds 500 streams of 20 frames/s at ~0.2 of a core (~21 us a frame),
+# far from its own limit; every further process is one more runnable process on the cores the
+# server is measured on. Measured (1,000 streams over 2 workers, 40 s, 2026-12-17 10:00-10:20):
+# 5 processes (one per 200) took 0.56 ms of client CPU per stream-second and the engine's p99
+# was 26-683 ms; 2 processes 0.42-0.46 ms and 14-43 ms; the floor's p99 2.9 and 3.2 ms.
+STREAMS_PER_CLIENT_PROC = 500
 SETTLE_S = 5.0  # the steady state starts this long after the last stream started (its start-up
 # transient shows in the time to start and in the per-tenth p99 line, which cover it)
 
@@ -607,14 +613,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--crowd", type=int, default=200, help="clients starting together (time to start)")
     ap.add_argument("--idle-starts", type=int, default=5, help="streams started one by one on an idle server")
     ap.add_argument("--client-procs", type=int, default=None,
-                    help="client processes (default: one per 200 steady streams, one per 100 of the crowd)")
+                    help=f"client processes (default: one per {STREAMS_PER_CLIENT_PROC} steady streams, "
+                         "one per 100 of the crowd)")
     ap.add_argument("--no-floor", action="store_true", help="skip the floor run")
     ap.add_argument("--no-starts", action="store_true", help="skip the idle and crowd time-to-start phases")
     ap.add_argument("--quick", action="store_true", help="200 clients, 20 s streams, a crowd of 100")
     args = ap.parse_args(argv)
     if args.quick:
         args.clients, args.duration, args.crowd = 200, 20.0, 100
-    procs = args.client_procs or max(1, math.ceil(args.clients / 200))
+    procs = args.client_procs or max(1, math.ceil(args.clients / STREAMS_PER_CLIENT_PROC))
     print(f"bench_streams: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"{args.workers} worker(s), {procs} client processes; 1 kHz chip scenario (DLPF_CFG 3, "
           f"SMPLRT_DIV 0), {FRAME_SAMPLES}-sample binary frames, 7 columns")
