@@ -711,6 +711,23 @@ def test_the_pump_returns_free_pages_after_admissions(srv):
     assert engine.trims == before + 1
 
 
+def test_the_pump_returns_free_pages_every_interval_while_streams_run(srv, monkeypatch):
+    # rounds on the event loop fragment the main heap (engine.TRIM_INTERVAL_S): while a stream
+    # runs the pump hands free pages back every interval, admissions or not
+    from service.ws import engine as eng
+
+    monkeypatch.setattr(eng, "TRIM_INTERVAL_S", 0.5)
+    monkeypatch.setattr(eng, "TRIM_AFTER_ADMISSIONS_S", 1e9)  # only the interval trims here
+    engine = srv.app.state.stream_engine
+    before = engine.trims
+    with open_ws(srv) as ws:
+        st = start(ws, {**SMALL_REALTIME, "duration_s": 3.0}, format="binary", samples_per_frame=100)
+        r = read_stream(ws, st)
+    assert r.end is not None and r.end["reason"] == "complete"
+    # 3 s at one every 0.5 s (the pump looks at least every SCAN_INTERVAL_S, 0.5 s)
+    assert 3 <= engine.trims - before <= 8
+
+
 # ------------------------------------------------------------------ refusals and limits
 
 SMALL = {"version": 1, "duration_s": 1.0, "sensor": {"chip": {"dlpf_cfg": 3}}}

@@ -128,6 +128,12 @@ def _tune_switch_interval(on: bool) -> None:
 # process, free but fragmented. This long after the last admission, the pump hands them
 # back (service.memory.release_free_pages).
 TRIM_AFTER_ADMISSIONS_S = 3.0
+# Rounds on the event loop allocate blocks in the main heap, among the frames queued for up
+# to a second: the freed blocks' pages fragment it and stay. While streams run, the pump hands
+# free pages back this often too. Measured (bench_streams, 1,000 streams of 60 s over 2
+# workers, rounds on the loop): 376-394 kB per stream without it, 278 kB with it (274 kB with
+# every round in the generation thread).
+TRIM_INTERVAL_S = 5.0
 PUMP_TICK_S = 0.05  # a sender with an empty queue looks again this often
 PUMP_INTERVAL_S = 0.02  # pump rounds are at least this far apart, unless a queue ran dry
 SCAN_INTERVAL_S = 0.5  # every stream is checked for prefetching this often
@@ -763,6 +769,7 @@ class StreamEngine:
         self._urgent = False  # one of them has an empty queue
         self._admitted = 0  # admissions since the heap was last trimmed
         self._last_admission = 0.0  # loop time
+        self._last_trim = 0.0  # loop time of the pump's last release_free_pages
         self.trims = 0
         self.rounds_on_loop = 0  # pump rounds run on the event loop / in the generation thread
         self.rounds_in_thread = 0
@@ -944,6 +951,7 @@ class StreamEngine:
     async def _rounds(self, wake: asyncio.Event, urgent: asyncio.Event, loop: asyncio.AbstractEventLoop,
                       limiter: anyio.CapacityLimiter | None) -> None:
         last_scan = -math.inf
+        self._last_trim = loop.time()
         while self._streams:
             t_round = loop.time()
             wake.clear()
@@ -974,8 +982,10 @@ class StreamEngine:
                         s.deliver(frames, err)
             if self._urgent:
                 continue
-            if self._admitted and loop.time() - self._last_admission > TRIM_AFTER_ADMISSIONS_S:
-                self._admitted = 0
+            now = loop.time()
+            if ((self._admitted and now - self._last_admission > TRIM_AFTER_ADMISSIONS_S)
+                    or now - self._last_trim > TRIM_INTERVAL_S):
+                self._admitted, self._last_trim = 0, now
                 self.trims += 1
                 await anyio.to_thread.run_sync(release_free_pages, limiter=limiter)
             pause = t_round + PUMP_INTERVAL_S - loop.time()  # rounds gather requests ...
