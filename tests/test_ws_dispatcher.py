@@ -193,7 +193,7 @@ def test_a_round_on_the_event_loop_lets_other_work_run_between_its_jobs(monkeypa
         for i in range(3):
             scenario, options = parse_start(_doc(i, 30.0))
             plan, source, first = await engine.admit(
-                lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
+                lambda sc=scenario, op=options: prepare(sc, op, settings, metrics, engine.scenarios))
             sock = Socket()
             streams.append(Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(),
                                   sock.send_nowait))
@@ -234,7 +234,8 @@ def test_a_round_with_a_dear_block_goes_to_the_generation_thread(monkeypatch):
         plan, source, first = await engine.admit(
             lambda: prepare(scenario, options, settings, metrics, engine.scenarios))
         sock = Socket()
-        stream = Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(), sock.send_nowait)
+        stream = Stream(plan, source, sock.send, metrics, engine.request, engine.dispatcher(),
+                        sock.send_nowait)
         engine.start(stream, first)
         assert await stream.run() == "complete"
         engine.remove(stream)

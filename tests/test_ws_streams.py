@@ -181,7 +181,8 @@ def srv(shared: SharedServer) -> Iterator[LiveServer]:
 
 
 @pytest.fixture(params=["loop", "thread"])
-def pump_on(request: pytest.FixtureRequest, srv: LiveServer, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+def pump_on(request: pytest.FixtureRequest, srv: LiveServer,
+            monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """The test runs twice: with the pump's rounds where cheap blocks put them, on the event
     loop, and with every round in the generation thread (engine.INLINE_BLOCK_MAX_S below any
     block); the server's engine counts where its rounds ran."""
