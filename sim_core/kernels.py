@@ -185,6 +185,19 @@ def _segment_index(tb: np.ndarray, nseg: int, t: float) -> int:
 
 
 @kernel
+def _linear_at(k: int, v0: float, slope: float, move: float, tau: float) -> tuple[float, float]:
+    """Value and first derivative ``tau`` after the start of a hold (``k`` 0), constant-slope
+    (1) or ramp (2: ``move`` s at ``slope``, then hold) segment starting at ``v0``."""
+    if k == 0:
+        return v0, 0.0
+    if k == 1:
+        return v0 + slope * tau, slope
+    if tau < move:
+        return v0 + slope * tau, slope
+    return v0 + slope * move, 0.0
+
+
+@kernel
 def _profile_at(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float, end_t: float, end_v: float,
                 t: float) -> tuple[float, float]:
     """One profile's value and first derivative at ``t`` (profiles.Profile.evaluate, order 1).
@@ -200,15 +213,8 @@ def _profile_at(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float, end
         return initial, 0.0
     tau = t - tb[0, i]
     k = kind[i]
-    v0, slope = tb[1, i], tb[2, i]
-    if k == 0:  # hold
-        return v0, 0.0
-    if k == 1:  # constant slope
-        return v0 + slope * tau, slope
-    if k == 2:  # ramp: move, then hold
-        if tau < tb[3, i]:
-            return v0 + slope * tau, slope
-        return v0 + slope * tb[3, i], 0.0
+    if k < 3:
+        return _linear_at(k, tb[1, i], tb[2, i], tb[3, i], tau)
     amp, om = tb[4, i], tb[5, i]
     ph = om * tau + tb[6, i]
     return tb[7, i] + amp * math.sin(ph), amp * om * math.cos(ph)
@@ -267,26 +273,17 @@ def _profile_series(tb: np.ndarray, kind: np.ndarray, nseg: int, initial: float,
 @kernel
 def _linear_run(tb: np.ndarray, seg: int, k: int, t: np.ndarray, i: int, seg_end: float, val: np.ndarray,
                 der: np.ndarray) -> int:
-    """:func:`_profile_at` of a hold (``k`` 0), constant-slope (1) or ramp (2) segment ``seg``
-    at ``t[i]`` and the samples after it before ``seg_end`` (the next segment's start or the
-    profile's end), the same operations and so the same bits, without a segment search per
-    sample; the index after the run."""
+    """:func:`_profile_at` (its :func:`_linear_at`) of a hold, constant-slope or ramp segment
+    ``seg`` (kind ``k``) at ``t[i]`` and the samples after it before ``seg_end`` (the next
+    segment's start or the profile's end), without a segment search per sample; the index
+    after the run."""
     n = t.shape[0]
     start, v0, slope, move = tb[0, seg], tb[1, seg], tb[2, seg], tb[3, seg]
     j = i + 1
     while j < n and t[j] < seg_end:
         j += 1
     for m in range(i, j):
-        if k == 0:
-            val[m], der[m] = v0, 0.0
-        elif k == 1:
-            val[m], der[m] = v0 + slope * (t[m] - start), slope
-        else:
-            tau = t[m] - start
-            if tau < move:
-                val[m], der[m] = v0 + slope * tau, slope
-            else:
-                val[m], der[m] = v0 + slope * move, 0.0
+        val[m], der[m] = _linear_at(k, v0, slope, move, t[m] - start)
     return j
 
 

@@ -926,7 +926,6 @@ class StreamEngine:
         """A round on the event loop: the due frames go out (the dispatcher's timer, the
         streams' coroutines) after every INLINE_SLICE_S of work, between jobs."""
         out: list[Result] = []
-        self.rounds_on_loop += 1
         sliced = time.perf_counter()
         for result in self._jobs(topups, blocks, INLINE_SLICE_S):
             out.append(result)
@@ -968,6 +967,7 @@ class StreamEngine:
                     s.in_flight = True
                 try:
                     if self._on_loop(jobs):
+                        self.rounds_on_loop += 1
                         results = await self._work_on_loop(topups, blocks)
                     else:
                         self.rounds_in_thread += 1
