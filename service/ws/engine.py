@@ -159,7 +159,11 @@ class FrameSource:
         self.next_seq = 0
         self.blocks = 0
         self.block_seconds = 0.0  # wall time of the last generated block (for the engine's lead)
-        self.block_cpu_s = 0.0  # its CPU time (where the pump makes the next: INLINE_BLOCK_MAX_S)
+        # the least CPU time any of its blocks took (where the pump makes the next one:
+        # INLINE_BLOCK_MAX_S): a block's own cost; one made beside busy threads, or the first
+        # with its set-up, measures dearer (2-3x under load, measured), and the latest block's
+        # time kept rounds in the thread that inflated it
+        self.block_cpu_s = math.inf
         self._on_samples = on_samples
 
     @property
@@ -183,7 +187,7 @@ class FrameSource:
         self.blocks += 1
         self._on_samples(block.n)
         self.block_seconds = time.perf_counter() - t
-        self.block_cpu_s = time.thread_time() - c
+        self.block_cpu_s = min(self.block_cpu_s, time.thread_time() - c)
         return True
 
     def prime(self, max_frames: int) -> list[Frame]:
@@ -936,8 +940,9 @@ class StreamEngine:
 
     @staticmethod
     def _on_loop(jobs: list[Job]) -> bool:
-        """Whether a round's jobs are cheap enough for the event loop: every stream's last
-        block took at most INLINE_BLOCK_MAX_S of CPU (a top-up may have to make one)."""
+        """Whether a round's jobs are cheap enough for the event loop: every stream's blocks
+        cost at most INLINE_BLOCK_MAX_S of CPU (its cheapest so far; a top-up may have to
+        make one)."""
         return all(s.source.block_cpu_s <= INLINE_BLOCK_MAX_S for s, _, _ in jobs)
 
     async def _run_pump(self) -> None:
