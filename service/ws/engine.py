@@ -10,8 +10,8 @@ Running streams are served by the :class:`StreamEngine`'s pump. Each round (at m
 since the last round (every stream, every ``SCAN_INTERVAL_S``), tops up every half-empty
 queue, then spends what is left of ``WORK_BUDGET_S`` on blocks in order of need (the next
 block of the stream about to run out first). Where a round runs depends on what its blocks
-cost: when every stream's last block took at most ``INLINE_BLOCK_MAX_S`` of CPU (the common
-case: ~0.3 ms for 2,048 samples of a 1 kHz chip), on the event loop itself, between sends,
+cost: when every stream's cheapest block so far took at most ``INLINE_BLOCK_MAX_S`` of CPU (the
+common case: ~0.3 ms for 2,048 samples of a 1 kHz chip), on the event loop itself, between sends,
 giving the loop back every ``INLINE_SLICE_S`` of work - no GIL hand-over and no thread
 switch, which measured dearer than the work they carried; otherwise in **one** generation
 thread per app (an ``anyio`` capacity limiter of 1), which keeps the event loop's share of the
@@ -95,7 +95,8 @@ MAX_LEAD_S = 120.0
 WORK_BUDGET_S = 0.04  # block generation per pump round beyond the first block (about 20 blocks at 1 kHz)
 ADMISSION_THREADS = 2  # new streams prepared at once (conversion, first block, first queue)
 GIL_YIELD_S = 0.001  # the pump hands the GIL to the event loop after this much work (see _work)
-# A round whose streams' last blocks each took at most this much CPU runs on the event loop,
+# A round whose streams' blocks each cost at most this much CPU (FrameSource.block_cpu_s, a
+# stream's cheapest block so far) runs on the event loop,
 # between its sends (StreamEngine._work_on_loop); a dearer one in the generation thread. On
 # the loop a round pays no GIL hand-over and no thread switch: measured (in process, 300
 # streams of the bench's 1 kHz chip scenario, ~0.25 ms blocks) 55-61 against 67-69 us of
